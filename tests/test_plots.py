@@ -117,6 +117,41 @@ def test_report_html_is_self_contained(tiny_run, tmp_path):
         assert name in md
     assert page.count("data:image/png;base64,") == md.count("![")
     assert "<table>" in page and 'src="figures' not in page
+    assert _html_cells(page) == _markdown_cells(md)
+
+
+def _markdown_cells(md: str) -> list[list[str]]:
+    rows = [line.strip("|").split("|") for line in md.splitlines() if line.startswith("|") and "---" not in line]
+    return [[c.strip().replace("**", "") for c in r] for r in rows]
+
+
+def _html_cells(page: str) -> list[list[str]]:
+    """Text of every table cell, as a browser shows it (tags dropped, entities decoded)."""
+    from html.parser import HTMLParser
+
+    class Cells(HTMLParser):
+        def __init__(self):
+            super().__init__()
+            self.rows, self.cell = [], None
+
+        def handle_starttag(self, tag, attrs):
+            if tag == "tr":
+                self.rows.append([])
+            elif tag in ("td", "th"):
+                self.cell = ""
+
+        def handle_endtag(self, tag):
+            if tag in ("td", "th"):
+                self.rows[-1].append(self.cell.strip())
+                self.cell = None
+
+        def handle_data(self, data):
+            if self.cell is not None:
+                self.cell += data
+
+    parser = Cells()
+    parser.feed(page)
+    return parser.rows
 
 
 def test_case_picking_is_deterministic(tiny_prepared):

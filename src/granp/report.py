@@ -44,7 +44,7 @@ def _md_table(header, rows) -> str:
 
 def _html_cell(text: str) -> str:
     t = html.escape(text)
-    return f"<b>{t[6:-6]}</b>" if t.startswith("**") and t.endswith("**") else t.replace("**", "")
+    return f"<b>{t[2:-2]}</b>" if len(t) > 4 and t.startswith("**") and t.endswith("**") else t.replace("**", "")
 
 
 def render_markdown(blocks, root: Path) -> str:
