@@ -10,11 +10,12 @@ DEMO_MINUTES ?= 6
 
 install: $(STAMP)
 
-$(STAMP): pyproject.toml
+# Exact pins live in constraints.txt; torch first, so pip takes the CPU build and never pulls CUDA.
+$(STAMP): pyproject.toml constraints.txt
 	test -x $(VENV)/bin/python || $(PY) -m venv $(VENV)
 	$(VENV)/bin/pip install --quiet --upgrade pip
-	$(VENV)/bin/pip install --quiet torch==2.13.0
-	$(VENV)/bin/pip install --quiet -e '.[sim,test]'
+	$(VENV)/bin/pip install --quiet -c constraints.txt torch
+	$(VENV)/bin/pip install --quiet -c constraints.txt -e '.[sim,test]'
 	touch $(STAMP)
 
 # Simulate, prepare, train for a bounded time, evaluate GRANP and constant velocity, report.
