@@ -6,6 +6,7 @@ import argparse
 import json
 import sys
 
+from granp import __version__
 from granp.errors import GranpError
 
 
@@ -46,6 +47,14 @@ def cmd_inspect(args: argparse.Namespace) -> None:
         print(json.dumps({"recordings": stats}, indent=2))
     else:
         print("\n".join(format_stats(s) for s in stats))
+
+
+def cmd_realism(args: argparse.Namespace) -> None:
+    from granp.datasets.prepared import PreparedData
+    from granp.datasets.realism import format_realism, realism
+
+    result = realism(PreparedData(args.prepared).split(args.split))
+    print(json.dumps(result, indent=2) if args.json else format_realism(result))
 
 
 def cmd_prepare(args: argparse.Namespace) -> None:
@@ -158,6 +167,7 @@ def build_parser() -> argparse.ArgumentParser:
         prog="granp",
         description="Highway trajectory prediction with calibrated uncertainty (GRANP) and its experiments.",
     )
+    parser.add_argument("--version", action="version", version=f"granp {__version__}")
     sub = parser.add_subparsers(dest="command", required=True, metavar="SUBCOMMAND")
 
     p = sub.add_parser(
@@ -205,6 +215,20 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--workers", type=_positive_int, default=1, help="recordings prepared in parallel (default 1)")
     p.add_argument("--skip-bad", action="store_true", help="skip recordings that fail validation (listed in summary.json)")
     p.set_defaults(func=cmd_prepare)
+
+    p = sub.add_parser(
+        "realism",
+        help="how predictable a prepared split's traffic is, next to real highD",
+        description="Print, for one split of a prepared dataset, the figures that compare its traffic with real "
+        "highD: constant-velocity RMSE at 1-5 s (lateral, longitudinal; all samples and by the target's speed at t, "
+        "above or below 80 km/h), RMS acceleration over the 3 s histories, RMS speed change v(t) - v(t - 3 s), share "
+        "of samples below 80 km/h, brake share (CS-LSTM's label) and lane-change share, with the values measured on "
+        "real highD beside them.",
+    )
+    p.add_argument("prepared", help="prepared dataset folder (from granp prepare)")
+    p.add_argument("--split", default="test", choices=("train", "val", "test"), help="split (default test)")
+    p.add_argument("--json", action="store_true", help="print JSON instead of a table")
+    p.set_defaults(func=cmd_realism)
 
     p = sub.add_parser(
         "train",
