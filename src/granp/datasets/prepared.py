@@ -148,6 +148,10 @@ class SampleSet(torch.utils.data.Dataset):
             out["fut"] = torch.from_numpy(fut)
         return out
 
+    def collate(self, samples: list[dict]) -> dict[str, torch.Tensor]:
+        """`collate_fn` for a plain DataLoader over this set: the samples' batch, neighbours padded and masked."""
+        return self.batch(np.array([int(s["index"]) for s in samples]))
+
     def find(self, recording: int, vehicle: int, frame: int) -> int:
         """Index of the sample with these ids (as `granp prepare` records them)."""
         fr = self.frames
