@@ -31,7 +31,7 @@ class Predictor:
 
     @classmethod
     def load(cls, ckpt: str | Path) -> "Predictor":
-        from granp.evaluate import load_checkpoint
+        from granp.runs import load_checkpoint
 
         return cls(load_checkpoint(ckpt))
 

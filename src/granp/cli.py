@@ -114,11 +114,11 @@ def cmd_plot(args: argparse.Namespace) -> None:
     from pathlib import Path
 
     from granp.datasets.prepared import PreparedData
-    from granp.evaluate import load_checkpoint
     from granp.plots.common import select_sample
+    from granp.runs import load_checkpoint
 
     ckpt = Path(args.ckpt)
-    model = load_checkpoint(ckpt).model
+    model = load_checkpoint(ckpt, needs="attention" if args.figure == "attention" else None).model
     split = PreparedData(args.data).split(args.split)
     title = f"{model.__class__.__name__} ({ckpt.name})"
     out = Path(args.out)

@@ -15,24 +15,7 @@ from granp.errors import GranpError
 from granp.metrics.trajectory import HORIZONS_S, TrajectoryMetrics
 from granp.models.cv import ConstantVelocity
 from granp.models.registry import model_class
-
-
-
-def load_checkpoint(ckpt: str | Path, model: str | None = None):
-    """The LitModel of a checkpoint (on the CPU, in eval mode); `model` checks its kind."""
-    from granp.training.lit_model import LitModel
-
-    ckpt = Path(ckpt)
-    if not ckpt.exists():
-        raise GranpError(f"{ckpt}: checkpoint not found")
-    try:
-        module = LitModel.load_from_checkpoint(ckpt, map_location="cpu", weights_only=False)
-    except Exception as exc:
-        raise GranpError(f"{ckpt}: not a granp checkpoint ({' '.join(str(exc).split())[:200]})") from None
-    if model is not None and module.config["model"] != model:
-        raise GranpError(f"{ckpt}: a {module.config['model']} checkpoint, not {model}")
-    module.eval()
-    return module
+from granp.runs import load_checkpoint
 
 
 def evaluate(model: str, data: str | Path, split: str = "test", ckpt: str | Path | None = None,

@@ -15,8 +15,7 @@ from pathlib import Path
 from granp.atomic import atomic_path
 from granp.errors import GranpError
 from granp.metrics.trajectory import HORIZONS_S
-
-RUN_INFO = "run.json"
+from granp.runs import RUN_INFO
 
 
 def metrics_table(results: list[dict]) -> tuple[list[str], list[list[str]]]:
@@ -84,24 +83,35 @@ def render_html(blocks, title: str) -> str:
     return f"<!DOCTYPE html><html><head><meta charset='utf-8'><title>{html.escape(title)}</title><style>{style}</style></head><body>{''.join(body)}</body></html>\n"
 
 
+def _read_json(path: Path, made_by: str | None = None) -> dict:
+    if not path.is_file():
+        raise GranpError(f"{path}: not found" + (f"; is {path.parent} a folder made by `{made_by}`?" if made_by else ""))
+    try:
+        return json.loads(path.read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise GranpError(f"{path}: not valid JSON ({exc})") from None
+
+
 def write_report(run: str | Path, benchmark: str | Path | None = None, sweep: str | Path | None = None) -> list[Path]:
     run = Path(run)
     info_path = run / RUN_INFO
     if not info_path.exists():
         raise GranpError(f"{info_path}: not found; is {run} a folder made by `granp train`?")
-    info = json.loads(info_path.read_text())
+    info = _read_json(info_path)
     evals = sorted(run.glob("eval_*.json"))
     if not evals:
         raise GranpError(f"{run}: no eval_*.json; run `granp evaluate ... --json {run}/eval_MODEL.json` first")
-    results = [json.loads(p.read_text()) for p in evals]
+    results = [_read_json(p) for p in evals]
     results.sort(key=lambda r: (r["model"] != "cv", r["model"]))
+    bench = _read_json(Path(benchmark) / "benchmark.json", "granp benchmark") if benchmark is not None else None
+    sweep_data = _read_json(Path(sweep) / "sweep.json", "granp sweep") if sweep is not None else None
 
     from granp.datasets.prepared import PreparedData
-    from granp.evaluate import load_checkpoint
     from granp.plots.attention import attention_figure
     from granp.plots.calibration import calibration_data, calibration_figure
     from granp.plots.cases import CASES, case_figure, pick_case
     from granp.plots.uncertainty import uncertainty_figure
+    from granp.runs import load_checkpoint
 
     ckpt = run / "checkpoints" / "best.ckpt"
     model = load_checkpoint(ckpt).model
@@ -119,8 +129,7 @@ def write_report(run: str | Path, benchmark: str | Path | None = None, sweep: st
         ("p", "Per-agent averaging (PiP's default):"),
         ("table", *metrics_table([{**r["agent"], "model": r["model"]} for r in results])),
     ]
-    if benchmark is not None:
-        bench = json.loads((Path(benchmark) / "benchmark.json").read_text())
+    if bench is not None:
         blocks += [("h2", "Benchmark (the paper's Table I, same harness for every model)"),
                    ("table", *metrics_table(bench["models"]))]  # fmt: skip
     blocks.append(("h2", "Predictions on two test cases"))
@@ -132,17 +141,19 @@ def write_report(run: str | Path, benchmark: str | Path | None = None, sweep: st
         png = uncertainty_figure(model, split, idx, figs / f"uncertainty_{case}", f"{name}: {case}")[0]
         blocks.append(("img", png, f"{case}: history (grey), prediction (red), ground truth (yellow), 95 % region (pink)"))
     blocks.append(("h2", "GAT attention (Fig. 3)"))
-    for case in CASES:
-        idx = pick_case(split, case)
-        png = attention_figure(model, split, idx, figs / f"attention_{case}", f"{name}: {case}")[0]
-        blocks.append(("img", png, f"{case}: the three largest attention weights of the target"))
+    if not hasattr(model, "attention"):
+        blocks.append(("p", f"{model.__class__.__name__} has no graph attention to draw."))
+    else:
+        for case in CASES:
+            idx = pick_case(split, case)
+            png = attention_figure(model, split, idx, figs / f"attention_{case}", f"{name}: {case}")[0]
+            blocks.append(("img", png, f"{case}: the three largest attention weights of the target"))
     blocks.append(("h2", "Calibration and errors by manoeuvre"))
     png = calibration_figure(calibration_data(model, split), figs / "calibration", f"{name}, test split")[0]
     blocks.append(("img", png, "reliability diagram per horizon and RMSE by manoeuvre"))
-    if sweep is not None:
+    if sweep_data is not None:
         from granp.sweep import sweep_figure
 
-        sweep_data = json.loads((Path(sweep) / "sweep.json").read_text())
         png = sweep_figure(sweep_data, Path(sweep) / "sweep")[0]
         blocks += [("h2", "Sensitivity analysis (Fig. 4)"), ("img", png, "RMSE and NLL against heads and hidden size")]
 

@@ -17,13 +17,16 @@ def pyplot():
 
 
 def save_figure(fig, out_stem: str | Path) -> list[Path]:
-    """Write `out_stem`.png and .svg; returns both paths."""
+    """Write `out_stem`.png and .svg (each to a temporary name, then renamed); returns both paths."""
+    from granp.atomic import atomic_path
+
     out_stem = Path(out_stem)
     out_stem.parent.mkdir(parents=True, exist_ok=True)
     paths = []
     for ext in ("png", "svg"):
         p = out_stem.with_suffix(f".{ext}")
-        fig.savefig(p, dpi=130, bbox_inches="tight")
+        with atomic_path(p) as tmp:
+            fig.savefig(tmp, format=ext, dpi=130, bbox_inches="tight")
         paths.append(p)
     pyplot().close(fig)
     return paths
