@@ -9,6 +9,7 @@ the bounding box in metres with y growing downward, `width` the vehicle's length
 
 from __future__ import annotations
 
+import csv
 import re
 from dataclasses import dataclass
 from pathlib import Path
@@ -222,11 +223,16 @@ def _read_table(path: Path, schema) -> pd.DataFrame:
 
 def _numeric_column(col: pd.Series, kind: str, path: Path, name: str) -> pd.Series:
     values = col if pd.api.types.is_numeric_dtype(col) else pd.to_numeric(col.astype(str).str.strip(), errors="coerce")
-    bad = values.isna().to_numpy()
+    bad = ~np.isfinite(values.to_numpy(np.float64, na_value=np.nan))
     if bad.any():
         row = int(np.flatnonzero(bad)[0])
-        shown = "" if pd.isna(col.iloc[row]) else str(col.iloc[row]).strip()
-        raise GranpError(f"{path}: line {row + 2}, column '{name}': non-numeric value '{shown or '(empty)'}'")
+        shown = _raw_cell(path, row, name)  # pyarrow reads 'nan' and '' alike as missing: show what the file says
+        try:
+            float(shown)
+            problem = "non-finite value"
+        except ValueError:
+            problem = "non-numeric value"
+        raise GranpError(f"{path}: line {row + 2}, column '{name}': {problem} '{shown or '(empty)'}'")
     if kind == "float":
         return values.astype(np.float64)
     frac = values.to_numpy() != np.round(values.to_numpy())
@@ -234,6 +240,18 @@ def _numeric_column(col: pd.Series, kind: str, path: Path, name: str) -> pd.Seri
         row = int(np.flatnonzero(frac)[0])
         raise GranpError(f"{path}: line {row + 2}, column '{name}': expected an integer, got '{col.iloc[row]}'")
     return values.astype(np.int64)
+
+
+def _raw_cell(path: Path, row: int, name: str) -> str:
+    """The text of data row `row` (0-based, empty lines skipped as pyarrow skips them) in column `name`."""
+    with open(path, newline="") as f:
+        lines = (r for r in csv.reader(f) if r)
+        header = next(lines)
+        col = header.index(name)
+        for i, cells in enumerate(lines):
+            if i == row:
+                return cells[col].strip() if col < len(cells) else ""
+    return ""
 
 
 def _validate(rec: Recording, paths: dict[str, Path]) -> None:
@@ -246,8 +264,9 @@ def _validate(rec: Recording, paths: dict[str, Path]) -> None:
         raise GranpError(f"{p_rmeta}: line 2, column 'frameRate': must be positive, got {rec.frame_rate}")
     for col in ("upperLaneMarkings", "lowerLaneMarkings"):
         marks = parse_markings(rmeta[col].iloc[0])
-        if len(marks) < 2 or np.any(np.diff(marks) <= 0):
-            raise GranpError(f"{p_rmeta}: line 2, column '{col}': need at least two ascending values, got '{rmeta[col].iloc[0]}'")
+        # An empty carriageway (a one-way road such as NGSIM's) has no markings at all.
+        if len(marks) == 1 or np.any(np.diff(marks) <= 0):
+            raise GranpError(f"{p_rmeta}: line 2, column '{col}': need none or at least two ascending values, got '{rmeta[col].iloc[0]}'")
 
     bad_dir = ~meta["drivingDirection"].isin(DRIVING_DIRECTIONS).to_numpy()
     if bad_dir.any():
@@ -255,6 +274,14 @@ def _validate(rec: Recording, paths: dict[str, Path]) -> None:
         raise GranpError(
             f"{p_meta}: line {row + 2}, column 'drivingDirection': unknown value {meta['drivingDirection'].iloc[row]} (expected 1 or 2)"
         )
+    for direction, col in ((1, "upperLaneMarkings"), (2, "lowerLaneMarkings")):
+        uses = meta["drivingDirection"].to_numpy() == direction
+        if uses.any() and not parse_markings(rmeta[col].iloc[0]):
+            row = int(np.flatnonzero(uses)[0])
+            raise GranpError(
+                f"{p_meta}: line {row + 2}, column 'drivingDirection': vehicle {meta['id'].iloc[row]} drives in direction "
+                f"{direction}, but {p_rmeta.name} has no {col}"
+            )
     dup = meta["id"].duplicated().to_numpy()
     if dup.any():
         row = int(np.flatnonzero(dup)[0])
@@ -313,7 +340,9 @@ def _validate(rec: Recording, paths: dict[str, Path]) -> None:
 
 
 def _write_table(table: pd.DataFrame, schema, path: Path) -> None:
-    cols = [name for name, _, _ in schema if name in table.columns]
+    known = [name for name, _, _ in schema]
+    # Columns beyond highD's (e.g. a converter's source ids) follow them; readers ignore them.
+    cols = [name for name in known if name in table.columns] + [c for c in table.columns if c not in known]
     out = table[cols]
     with atomic_path(path) as tmp:
         out.to_csv(tmp, index=False, lineterminator="\n")
