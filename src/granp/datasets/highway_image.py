@@ -22,16 +22,17 @@ _MARK = (0.95, 0.95, 0.95)
 
 def highway_image(upper: list[float], lower: list[float], width_m: float) -> np.ndarray:
     """RGB array: verge, two carriageways between their outer markings, dashed inner lines."""
-    height_m = lower[-1] + upper[0]
+    # The verge below the road is as wide as the one above it; an empty carriageway has no markings.
+    height_m = (lower or upper)[-1] + max((upper or lower)[0], 0.0)
     w = int(np.ceil(width_m / METRES_PER_PIXEL))
     h = int(np.ceil(height_m / METRES_PER_PIXEL))
     img = np.empty((h, w, 3), dtype=np.float32)
     img[:] = _VERGE
-    row = lambda y: int(round(y / METRES_PER_PIXEL))  # noqa: E731
-    for marks in (upper, lower):
+    row = lambda y: min(max(int(round(y / METRES_PER_PIXEL)), 0), h - 1)  # noqa: E731
+    for marks in (m for m in (upper, lower) if m):
         img[row(marks[0]) : row(marks[-1]) + 1] = _ASPHALT
         for i, y in enumerate(marks):
-            r = min(row(y), h - 1)
+            r = row(y)
             if i in (0, len(marks) - 1):
                 img[r, :] = _MARK
             else:
