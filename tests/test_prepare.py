@@ -219,7 +219,9 @@ def test_summary_resume_and_determinism(tmp_path, capsys):
     out = tmp_path / "prep"
     assert main(["prepare", "--highd", str(tmp_path / "highd"), "--out", str(out)]) == 0
     summary = json.loads((out / "summary.json").read_text())
-    assert summary["format_version"] == 1 and summary["protocol"]["hist_steps"] == 16
+    assert summary["format_version"] == 2 and summary["protocol"]["hist_steps"] == 16
+    assert set(summary["files"]) == {"frames.npz", "train.npz", "val.npz", "test.npz", "stats.json"}
+    assert summary["files"]["test.npz"]["bytes"] == (out / "test.npz").stat().st_size
     assert summary["splits"]["train"]["n_vehicles"] == 28 and summary["splits"]["test"]["n_vehicles"] == 8
     assert [r["recording"] for r in summary["inputs"]] == [1, 2]
     assert summary["inputs"][0]["tracks_rows"] == 20 * 301

@@ -83,11 +83,23 @@ def cmd_prepare(args: argparse.Namespace) -> None:
     print(f"wrote {args.out}")
 
 
+def cmd_verify(args: argparse.Namespace) -> None:
+    from granp.datasets.prepared import PreparedData
+
+    data = PreparedData(args.dir)
+    data.verify()
+    print(f"{args.dir}: {len(data.summary['files'])} files match summary.json (sizes, SHA-256, structure); data hash {data.sha256[:16]}")
+
+
 def cmd_train(args: argparse.Namespace) -> None:
     from granp.config import TrainConfig
     from granp.training.train import train
 
     cfg = TrainConfig.load(args.config, max_epochs=args.max_epochs, max_minutes=args.max_minutes, seed=args.seed)
+    if args.init:
+        from granp.training.init import init_config
+
+        cfg = init_config(cfg, args.init)
     best = train(args.data, args.out, cfg, resume=args.resume, progress=not args.quiet)
     print(f"best checkpoint: {best}")
 
@@ -95,12 +107,20 @@ def cmd_train(args: argparse.Namespace) -> None:
 def cmd_evaluate(args: argparse.Namespace) -> None:
     from granp.evaluate import evaluate, format_table, write_json
 
-    result = evaluate(args.model, args.data, args.split, args.ckpt, seed=args.seed)
-    print(f"{args.model} on the {args.split} split ({result['n_samples']} samples), per-sample averaging:")
+    result = evaluate(args.model, args.data, args.split, args.ckpt, seed=args.seed, ablate=args.ablate)
+    ablated = f", ablated: {args.ablate}" if args.ablate else ""
+    print(f"{args.model} on the {args.split} split ({result['n_samples']} samples{ablated}), per-sample averaging:")
     print(format_table([result]))
     if args.json:
         write_json(result, args.json)
         print(f"wrote {args.json}")
+
+
+def cmd_ablate(args: argparse.Namespace) -> None:
+    from granp.ablation import run_ablation
+
+    run_ablation(args.ckpt, args.data, args.out, args.split, args.seed)
+    print(f"wrote {args.out}/ablation.md and {args.out}/ablation.json")
 
 
 def cmd_benchmark(args: argparse.Namespace) -> None:
@@ -267,6 +287,15 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_realism)
 
     p = sub.add_parser(
+        "verify",
+        help="check a prepared dataset folder against its summary.json (sizes, SHA-256, structure)",
+        description="Check that every file summary.json lists exists with its recorded size and SHA-256 and that the "
+        "splits' indices fit the frames. Opening a folder in any other command checks sizes and structure, not hashes.",
+    )
+    p.add_argument("dir", help="prepared dataset folder (from granp prepare)")
+    p.set_defaults(func=cmd_verify)
+
+    p = sub.add_parser(
         "train",
         help="train a model on a prepared dataset",
         description="Train a model with PyTorch Lightning: GRANP by default (Adam, learning rate 5e-4, hidden 64), or "
@@ -282,6 +311,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--max-minutes", type=_positive_float, default=None, help="stop after this much training time")
     p.add_argument("--seed", type=int, default=None, help="random seed (default 0)")
     p.add_argument("--resume", action="store_true", help="continue the run in --out from its last checkpoint")
+    p.add_argument(
+        "--init",
+        default=None,
+        metavar="CKPT",
+        help="start from this checkpoint's weights (fine-tuning): its model, options and normalisation are kept, "
+        "the model's training-split fits (GRANP: residual scale, context set) are redone on --data, the optimiser "
+        "starts fresh",
+    )
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_train)
 
@@ -297,7 +334,24 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--split", default="test", choices=("train", "val", "test"), help="split to evaluate (default test)")
     p.add_argument("--json", default=None, help="write the metrics to this JSON file")
     p.add_argument("--seed", type=int, default=0, help="seed of the z samples (default 0)")
+    p.add_argument("--ablate", default=None, choices=("deterministic", "latent", "context"),
+                   help="GRANP: replace r* (deterministic) or z (latent) by its average over the split's scenes, or take "
+                   "each scene's context from another scene (context: the same recording 60 s away)")  # fmt: skip
     p.set_defaults(func=cmd_evaluate)
+
+    p = sub.add_parser(
+        "ablate",
+        help="GRANP's neural process part by part: evaluations with r*, z or the context knocked out",
+        description="Evaluate a GRANP checkpoint on a split as it is and with each of --ablate deterministic, latent "
+        "and context, and write OUT/ablation.json (the four evaluations) and OUT/ablation.md (NLL at 1-5 s and "
+        "what each ablation costs at 5 s).",
+    )
+    p.add_argument("--ckpt", required=True, help="GRANP checkpoint")
+    p.add_argument("--data", required=True, help="prepared dataset folder")
+    p.add_argument("--out", required=True, help="output folder")
+    p.add_argument("--split", default="test", choices=("train", "val", "test"), help="split to evaluate (default test)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the z samples (default 0)")
+    p.set_defaults(func=cmd_ablate)
 
     p = sub.add_parser(
         "benchmark",

@@ -9,7 +9,10 @@ Layout of a prepared dataset folder:
 - `train.npz`, `val.npz`, `test.npz`: the samples of each split (pointers into
   `frames.npz`, neighbours, labels, ids).
 - `stats.json`: z-score statistics of the training split.
-- `summary.json`: format version, protocol, per-split counts, inputs, skipped recordings.
+- `summary.json`: format version, protocol, per-split counts, inputs, skipped recordings,
+  and `files`: the size and SHA-256 of each file above. It is the commit marker: removed
+  before the other files are rewritten and written last, so a folder with a summary is
+  a complete set, and `PreparedData` / `granp verify` can tell a file that changed since.
 """
 
 from __future__ import annotations
@@ -27,6 +30,7 @@ from granp.datasets.protocol import FORMAT_VERSION, LAT_KEEP, LON_BRAKE, SPLITS,
 from granp.datasets.samples import extract
 from granp.errors import GranpError
 
+DATA_FILES = ("frames.npz", "train.npz", "val.npz", "test.npz", "stats.json")
 FRAME_FIELDS = ("vehicle", "k", "lon", "lat", "speed", "acc", "lane", "direction", "first_row", "last_row")
 
 
@@ -65,6 +69,7 @@ def _prepare_one(directory: Path, rec_id: int, out: Path, proto: Protocol) -> di
         return json.loads(tag.read_text())["record"]
     rec = read_recording(directory, rec_id)
     arrays = extract(rec, proto, str(recording_paths(directory, rec_id)["tracks"]))
+    part.parent.mkdir(parents=True, exist_ok=True)
     save_npz(part, **arrays)
     record = {
         "recording": rec_id,
@@ -93,8 +98,6 @@ def prepare(
     missing = sorted(set(ids) - set(available))
     if missing:
         raise GranpError(f"{highd}: no recording {missing[0]:02d} (found {', '.join(f'{i:02d}' for i in available)})")
-    (out / "parts").mkdir(parents=True, exist_ok=True)
-
     records, skipped = [], []
     with ProcessPoolExecutor(max_workers=workers) if workers > 1 else _Inline() as pool:
         futures = {i: pool.submit(_prepare_one, highd, i, out, proto) for i in ids}
@@ -110,12 +113,19 @@ def prepare(
     if not records:
         raise GranpError(f"{highd}: no recording could be prepared")
     parts = [np.load(out / "parts" / f"{r['recording']:02d}.npz") for r in records]
+    (out / "summary.json").unlink(missing_ok=True)  # from here until the new summary, the folder is incomplete
     summary = _merge(parts, [r["recording"] for r in records], out, proto)
     summary["inputs"] = records
     summary["skipped"] = skipped
+    summary["files"] = {name: file_record(out / name) for name in DATA_FILES}
     with atomic_path(out / "summary.json") as tmp:
         tmp.write_text(json.dumps(summary, indent=2) + "\n")
     return summary
+
+
+def file_record(path: Path) -> dict:
+    with open(path, "rb") as f:
+        return {"bytes": path.stat().st_size, "sha256": hashlib.file_digest(f, "sha256").hexdigest()}
 
 
 def _merge(parts, rec_ids: list[int], out: Path, proto: Protocol) -> dict:

@@ -8,6 +8,7 @@ frame, relative to the target's position at t; models normalise with `stats`.
 
 from __future__ import annotations
 
+import hashlib
 import json
 from pathlib import Path
 
@@ -54,29 +55,96 @@ def adjacency(pos: np.ndarray, valid: np.ndarray, proto: Protocol) -> np.ndarray
 
 
 class PreparedData:
-    """A prepared dataset folder: summary, protocol, normalisation and 5 Hz frames."""
+    """A prepared dataset folder: summary, protocol, normalisation and 5 Hz frames.
+
+    Opening checks what is cheap to check: every file summary.json lists exists with
+    the size it records, the statistics are the summary's, the arrays have the fields,
+    lengths and index ranges they must have (splits when opened). Each problem is one
+    GranpError naming the file. `verify()` also compares the SHA-256 of every file.
+    """
 
     def __init__(self, root: str | Path, expect_protocol: Protocol | None = None):
+        from granp.datasets.prepare import DATA_FILES, FRAME_FIELDS
+
         self.root = Path(root)
         path = self.root / "summary.json"
         if not path.exists():
-            raise GranpError(f"{path}: not found; is {self.root} a folder made by `granp prepare`?")
-        self.summary = json.loads(path.read_text())
+            hint = (f"{self.root} is incomplete (an interrupted `granp prepare`?); run `granp prepare` again"
+                    if (self.root / "parts").is_dir() else f"is {self.root} a folder made by `granp prepare`?")  # fmt: skip
+            raise GranpError(f"{path}: not found; {hint}")
+        self.summary = _read_json(path)
         version = self.summary.get("format_version")
         if version != FORMAT_VERSION:
             raise GranpError(
                 f"{path}: prepared-data format version {version}, this granp reads version {FORMAT_VERSION}; "
                 "run `granp prepare` again"
             )
-        self.protocol = Protocol(**self.summary["protocol"])
+        files = self.summary.get("files")
+        if not isinstance(files, dict) or set(files) != set(DATA_FILES):
+            raise GranpError(f"{path}: no valid 'files' list (sizes and hashes); run `granp prepare` again")
+        for name, record in files.items():
+            p = self.root / name
+            if not p.is_file():
+                raise GranpError(f"{p}: missing (listed in summary.json); run `granp prepare` again")
+            if p.stat().st_size != record.get("bytes"):
+                raise GranpError(f"{p}: {p.stat().st_size} bytes, summary.json records {record.get('bytes')} "
+                                 "(truncated, or from another run); run `granp prepare` again")  # fmt: skip
+        try:
+            self.protocol = Protocol(**self.summary["protocol"])
+        except (KeyError, TypeError) as exc:
+            raise GranpError(f"{path}: no valid protocol ({exc})") from None
         if expect_protocol is not None:
             check_protocol(self.protocol, expect_protocol, path)
-        self.stats = json.loads((self.root / "stats.json").read_text())
-        with np.load(self.root / "frames.npz") as z:
-            self.frames = {k: z[k] for k in z.files}
+        self.stats = _read_json(self.root / "stats.json")
+        if self.stats != self.summary.get("stats"):
+            raise GranpError(f"{self.root / 'stats.json'}: differs from the statistics in summary.json (from another run?)")
+        self.frames = _read_npz(self.root / "frames.npz", (*FRAME_FIELDS, "recording"))
+        n = len(self.frames["k"])
+        if any(len(v) != n for v in self.frames.values()):
+            raise GranpError(f"{self.root / 'frames.npz'}: its arrays differ in length")
+        if n and not (0 <= self.frames["first_row"].min() and self.frames["last_row"].max() < n):
+            raise GranpError(f"{self.root / 'frames.npz'}: row pointers outside the frames")
+
+    @property
+    def sha256(self) -> str:
+        """Identity of the contents: the hash of the per-file SHA-256 list in summary.json."""
+        return hashlib.sha256(json.dumps(self.summary["files"], sort_keys=True).encode()).hexdigest()
+
+    def verify(self) -> None:
+        """Compare the SHA-256 of every file with summary.json; raises GranpError on the first difference."""
+        for name, record in self.summary["files"].items():
+            with open(self.root / name, "rb") as f:
+                digest = hashlib.file_digest(f, "sha256").hexdigest()
+            if digest != record.get("sha256"):
+                raise GranpError(f"{self.root / name}: SHA-256 differs from summary.json (changed since `granp prepare`)")
+        for name in SPLITS:
+            self.split(name)
 
     def split(self, name: str) -> "PreparedSplit":
         return PreparedSplit(self, name)
+
+
+def _read_json(path: Path) -> dict:
+    try:
+        value = json.loads(path.read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise GranpError(f"{path}: truncated or not JSON ({exc})") from None
+    if not isinstance(value, dict):
+        raise GranpError(f"{path}: expected a JSON object")
+    return value
+
+
+def _read_npz(path: Path, fields: tuple[str, ...]) -> dict[str, np.ndarray]:
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            missing = [k for k in fields if k not in z.files]
+            if missing:
+                raise GranpError(f"{path}: no array '{missing[0]}'")
+            return {k: z[k] for k in z.files}
+    except GranpError:
+        raise
+    except Exception as exc:  # zipfile, zlib and numpy each raise their own kind for a damaged file
+        raise GranpError(f"{path}: unreadable ({' '.join(str(exc).split())[:160]})") from None
 
 
 def check_protocol(have: Protocol, want: Protocol, where: str | Path) -> None:
@@ -169,10 +237,32 @@ class PreparedSplit(SampleSet):
     def __init__(self, data: PreparedData, name: str):
         if name not in SPLITS:
             raise GranpError(f"unknown split '{name}' (expected one of {', '.join(SPLITS)})")
-        with np.load(data.root / f"{name}.npz") as z:
-            samples = {k: z[k] for k in z.files}
+        path = data.root / f"{name}.npz"
+        samples = _read_npz(path, ("row", "frame", "lat", "lon", "nbr_ptr", "nbr_row", "nbr_cell"))
+        _check_samples(samples, data, name, path)
         super().__init__(data.frames, samples, data.protocol, name)
         self.data = data
+
+
+def _check_samples(s: dict, data: PreparedData, name: str, path: Path) -> None:
+    """Every index a batch follows stays inside the frames and inside its vehicle's track."""
+    fr, proto = data.frames, data.protocol
+    n, rows = len(s["row"]), s["row"].astype(np.int64)
+    expected = data.summary.get("splits", {}).get(name, {}).get("n_samples")
+    if n != expected:
+        raise GranpError(f"{path}: {n} samples, summary.json records {expected} (from another run?)")
+    ptr = s["nbr_ptr"]
+    if len(ptr) != n + 1 or ptr[0] != 0 or np.any(np.diff(ptr) < 0) or ptr[-1] != len(s["nbr_row"]):
+        raise GranpError(f"{path}: inconsistent neighbour pointers")
+    if any(len(s[k]) != n for k in ("frame", "lat", "lon")) or len(s["nbr_cell"]) != len(s["nbr_row"]):
+        raise GranpError(f"{path}: its arrays differ in length")
+    n_frames = len(fr["k"])
+    if n and (rows.min() < 0 or rows.max() >= n_frames):
+        raise GranpError(f"{path}: sample rows outside frames.npz (from another run?)")
+    if n and (np.any(rows - (proto.hist_steps - 1) < fr["first_row"][rows]) or np.any(rows + proto.fut_steps > fr["last_row"][rows])):
+        raise GranpError(f"{path}: samples whose history or future leave their vehicle's track in frames.npz (from another run?)")
+    if len(s["nbr_row"]) and (s["nbr_row"].min() < 0 or s["nbr_row"].max() >= n_frames):
+        raise GranpError(f"{path}: neighbour rows outside frames.npz (from another run?)")
 
 
 class ContextSampler:

@@ -6,7 +6,7 @@ import math
 from dataclasses import asdict, dataclass
 
 FT = 0.3048  # metres per foot
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2  # 2: summary.json lists the size and SHA-256 of every file
 
 # Manoeuvre codes stored with every sample.
 LAT_KEEP, LAT_LEFT, LAT_RIGHT = 0, 1, 2
