@@ -33,6 +33,7 @@ def cmd_simulate(args: argparse.Namespace) -> None:
         seed=args.seed,
         lanes_per_direction=args.lanes_per_direction,
         flow=args.flow,
+        profile=args.profile,
     )
     simulate_dataset(args.out, cfg, workers=args.workers, progress=not args.quiet)
     print(f"wrote {cfg.recordings} recording(s) to {args.out}")
@@ -203,15 +204,18 @@ def build_parser() -> argparse.ArgumentParser:
         help="simulate highD-format recordings with Eclipse SUMO",
         description="Run Eclipse SUMO on a two-way highway with highD's layout (a 420 m observed window in "
         "the middle of a 2 km road) and write NN_tracks.csv, NN_tracksMeta.csv, NN_recordingMeta.csv and "
-        "NN_highway.png per recording, at 25 Hz. Recordings of one call span free flow to dense traffic "
-        "unless --flow fixes the demand. Recordings already finished in --out are kept on a rerun.",
+        "NN_highway.png per recording, at 25 Hz. --profile sets the traffic: freeflow (constant demand, no bottleneck), "
+        "mixed (free flow, demand surges that break down at a lane drop downstream of the window, queues and recovery) "
+        "or congested (a standing queue with stop-and-go waves at the lane drop). Recordings of one call differ in "
+        "demand unless --flow fixes it. Recordings already finished in --out are kept on a rerun.",
     )
     p.add_argument("--out", required=True, help="output folder")
     p.add_argument("--recordings", type=_positive_int, default=1, help="number of recordings (default 1)")
     p.add_argument("--minutes", type=_positive_float, default=15.0, help="recorded minutes per recording (default 15)")
     p.add_argument("--seed", type=int, default=0, help="random seed; the same seed gives byte-identical files (default 0)")
     p.add_argument("--lanes-per-direction", type=int, choices=(2, 3), default=3, help="lanes per carriageway (default 3)")
-    p.add_argument("--flow", type=_positive_float, default=None, help="demand in vehicles per hour per direction (default: spread 1500-3600 over the recordings)")
+    p.add_argument("--profile", choices=("freeflow", "mixed", "congested"), default="mixed", help="traffic profile (default mixed)")
+    p.add_argument("--flow", type=_positive_float, default=None, help="base demand in vehicles per hour per direction, overriding the profile's (default: spread over the profile's range)")
     p.add_argument("--workers", type=_positive_int, default=None, help="parallel simulations (default: number of cores)")
     p.add_argument("--quiet", action="store_true", help="no progress bars")
     p.set_defaults(func=cmd_simulate)

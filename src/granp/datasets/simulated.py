@@ -17,11 +17,10 @@ from granp.atomic import atomic_path
 from granp.datasets.derive import build_recording
 from granp.datasets.highd import is_complete, write_recording
 from granp.errors import GranpError
+from granp.sim.profiles import DEFAULT_PROFILE, PROFILES
 
 CONFIG_NAME = "simulation.json"
 WINDOW_LENGTH_M = 420.0
-# Demand of the recordings of one call spans free flow to dense traffic (veh/h per direction).
-FLOW_RANGE = (1500.0, 3600.0)
 _WEEKDAYS = ("Mon", "Tue", "Wed", "Thu", "Fri")
 
 
@@ -32,14 +31,20 @@ class DatasetConfig:
     seed: int
     lanes_per_direction: int = 3
     flow: float | None = None
+    profile: str = DEFAULT_PROFILE
+
+    def __post_init__(self) -> None:
+        if self.profile not in PROFILES:
+            raise GranpError(f"unknown profile '{self.profile}' (expected one of {', '.join(PROFILES)})")
 
 
 def recording_flows(cfg: DatasetConfig) -> list[tuple[float, float]]:
-    """(upper, lower) demand per recording: evenly spread over FLOW_RANGE unless fixed."""
+    """(upper, lower) base demand per recording: evenly spread over the profile's range unless fixed."""
     rng = np.random.default_rng(cfg.seed)
     if cfg.flow is not None:
         return [(cfg.flow, cfg.flow)] * cfg.recordings
-    base = np.linspace(*FLOW_RANGE, cfg.recordings) if cfg.recordings > 1 else np.array([np.mean(FLOW_RANGE)])
+    flow_range = PROFILES[cfg.profile].flow_range
+    base = np.linspace(*flow_range, cfg.recordings) if cfg.recordings > 1 else np.array([np.mean(flow_range)])
     # The two directions of one recording differ a little, as on a real road.
     skew = rng.uniform(0.85, 1.0, size=(cfg.recordings, 2))
     return [(round(float(b * s[0])), round(float(b * s[1]))) for b, s in zip(base, skew)]
@@ -61,25 +66,31 @@ def simulate_dataset(out: str | Path, cfg: DatasetConfig, workers: int | None = 
         bars = _Bars(cfg, todo, progress)
         with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn")) as pool:
             futures = [pool.submit(_simulate_one, *job, q) for job in jobs]
-            while not all(f.done() for f in futures):
+            pending = set(futures)
+            while pending:
                 bars.drain(q, timeout=0.2)
+                for f in [f for f in pending if f.done()]:
+                    pending.discard(f)
+                    _record_result(out, f.result())
             bars.drain(q, timeout=0)
             bars.close()
-            for f in futures:
-                f.result()
     return [out]
 
 
-def _simulate_one(out: Path, cfg: DatasetConfig, rec_id: int, flow: tuple[float, float], q) -> None:
+def _simulate_one(out: Path, cfg: DatasetConfig, rec_id: int, flow: tuple[float, float], q) -> dict:
     from granp.sim import SimConfig, simulate
 
     seed = int(np.random.SeedSequence([cfg.seed, rec_id]).generate_state(1)[0] % (2**31))
+    profile = PROFILES[cfg.profile]
     sim_cfg = SimConfig(
         minutes=cfg.minutes,
         seed=seed,
         lanes_per_direction=cfg.lanes_per_direction,
         flow_upper=flow[0],
         flow_lower=flow[1],
+        warmup_s=profile.warmup_s,
+        lane_drop=profile.lane_drop,
+        demand_knots=profile.demand_knots(cfg.minutes * 60),
     )
     with tempfile.TemporaryDirectory(prefix=f"granp-sim-{rec_id:02d}-") as work:
         raw = simulate(sim_cfg, Path(work), progress=lambda frac: q.put((rec_id, frac)))
@@ -96,14 +107,38 @@ def _simulate_one(out: Path, cfg: DatasetConfig, rec_id: int, flow: tuple[float,
     )
     write_recording(rec, out)
     q.put((rec_id, 1.0))
+    return {"recording": rec_id, "requested_vehicles": raw.requested, "inserted_vehicles": raw.inserted,
+            "collisions": raw.collisions}  # fmt: skip
+
+
+def _record_result(out: Path, result: dict) -> None:
+    """Add one finished recording's vehicle counts to simulation.json (kept across resumed calls)."""
+    path = out / CONFIG_NAME
+    config = json.loads(path.read_text())
+    done = {r["recording"]: r for r in config.get("recordings", [])}
+    done[result["recording"]] = result
+    config["recordings"] = [done[i] for i in sorted(done)]
+    with atomic_path(path) as tmp:
+        tmp.write_text(json.dumps(config, indent=2) + "\n")
 
 
 def _check_or_write_config(out: Path, cfg: DatasetConfig) -> None:
     path = out / CONFIG_NAME
-    resolved = {"dataset_config": asdict(cfg), "flows_veh_per_h": recording_flows(cfg), "window_length_m": WINDOW_LENGTH_M}
-    resolved["flows_veh_per_h"] = [list(f) for f in resolved["flows_veh_per_h"]]
+    profile = PROFILES[cfg.profile]
+    resolved = {
+        "dataset_config": asdict(cfg),
+        "flows_veh_per_h": [list(f) for f in recording_flows(cfg)],
+        "window_length_m": WINDOW_LENGTH_M,
+        "profile": {
+            "name": profile.name,
+            "lane_drop": profile.lane_drop,
+            "warmup_s": profile.warmup_s,
+            "demand_knots_s_factor": [list(k) for k in profile.demand_knots(cfg.minutes * 60)],
+        },
+    }
     if path.exists():
         old = json.loads(path.read_text())
+        old.pop("recordings", None)
         if old != resolved:
             raise GranpError(
                 f"{path}: this folder holds a simulation with other options ({old['dataset_config']}); "

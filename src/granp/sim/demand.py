@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from granp.sim.network import LANE_WIDTH, LOWER_EDGE, SPEED_LIMIT, UPPER_EDGE
+from granp.sim.network import LANE_WIDTH, SPEED_LIMIT
 
 N_CAR_TYPES = 80
 N_TRUCK_TYPES = 16
@@ -49,6 +49,13 @@ CAR_SPREADS = {
     "lcAssertive": Spread(1.3, 0.2, 1.0, 2.0),
     "lcCooperative": Spread(0.8, 0.2, 0.3, 1.0),
     "lc_duration": Spread(3.5, 0.6, 2.5, 5.0),
+    **{name: Spread(*v) for name, v in {
+        "sigmaerror": (0.25, 0.08, 0.1, 0.45),
+        "tPersDrive": (4.0, 1.0, 2.0, 6.0),
+        "sigmagap": (0.1, 0.03, 0.03, 0.2),
+        "sigmaleader": (0.02, 0.01, 0.0, 0.05),
+        "treaction": (0.6, 0.15, 0.3, 1.0),
+    }.items()},
 }
 TRUCK_SPREADS = {
     "length": Spread(14.5, 3.0, 9.0, 18.75),
@@ -62,6 +69,13 @@ TRUCK_SPREADS = {
     "lcAssertive": Spread(1.0, 0.1, 0.8, 1.2),
     "lcCooperative": Spread(0.9, 0.1, 0.5, 1.0),
     "lc_duration": Spread(4.5, 0.6, 3.5, 6.0),
+    **{name: Spread(*v) for name, v in {
+        "sigmaerror": (0.15, 0.05, 0.05, 0.3),
+        "tPersDrive": (5.0, 1.0, 3.0, 7.0),
+        "sigmagap": (0.1, 0.03, 0.03, 0.2),
+        "sigmaleader": (0.02, 0.01, 0.0, 0.05),
+        "treaction": (0.7, 0.15, 0.4, 1.0),
+    }.items()},
 }
 # Desired speeds in km/h, drawn per vehicle. German lorries are limited to
 # 80 km/h by law but to about 90 km/h by their governors; in a busy right lane
@@ -70,6 +84,7 @@ TRUCK_SPREADS = {
 CAR_DESIRED_SPEED = Spread(135.0, 18.0, 100.0, 200.0)
 TRUCK_DESIRED_SPEED = Spread(89.0, 2.0, 85.0, 93.0)
 
+CAR_FOLLOW_MODEL = "EIDM"
 VCLASS = {"Car": "passenger", "Truck": "truck"}
 MAX_SPEED = {"Car": 60.0, "Truck": 30.0}  # physical limits above any desired speed
 EMERGENCY_DECEL = {"Car": 9.0, "Truck": 7.0}
@@ -112,28 +127,46 @@ def _lane_shares(n_lanes: int, truck_share: float) -> np.ndarray:
     return shares
 
 
+def demand_rate(flow: float, knots: tuple[tuple[float, float], ...], t: np.ndarray) -> np.ndarray:
+    """Demand in veh/h at times t: ``flow`` times the multiplier interpolated between ``knots`` (time s, factor)."""
+    if not knots:
+        return np.full(len(t), flow)
+    times, factors = zip(*knots)
+    return flow * np.interp(t, times, factors)
+
+
 def _platoon_departures(
-    rng: np.random.Generator, flow: float, duration: float, lane_shares: np.ndarray
+    rng: np.random.Generator,
+    flow: float,
+    knots: tuple[tuple[float, float], ...],
+    duration: float,
+    lane_shares: np.ndarray,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Departure times and lanes of vehicles arriving in Poisson-distributed platoons.
 
     Traffic reaching a motorway section has been bunched by kilometres of
     upstream interactions; our short upstream road cannot form that itself.
+    Platoons arrive at the time-varying rate ``demand_rate`` / MEAN_PLATOON_SIZE:
+    unit-rate Poisson times mapped through the inverse of the cumulative rate.
     """
-    rate = flow / 3600.0 / MEAN_PLATOON_SIZE
-    if rate <= 0:
+    grid = np.arange(0.0, duration + 1.0, 1.0)
+    rate = demand_rate(flow, knots, grid) / 3600.0 / MEAN_PLATOON_SIZE
+    cumulative = np.r_[0.0, np.cumsum((rate[1:] + rate[:-1]) / 2)]
+    total = cumulative[-1]
+    if total <= 0:
         return np.empty(0), np.empty(0, dtype=np.int64)
     # Draw comfortably more platoons than expected, then cut at the end time.
-    n = int(rate * duration + 6 * np.sqrt(rate * duration) + 10)
-    starts = np.cumsum(rng.exponential(1.0 / rate, n))
+    n = int(total + 6 * np.sqrt(total) + 10)
+    arrivals = np.cumsum(rng.exponential(1.0, n))
+    starts = np.interp(arrivals, cumulative, grid, right=np.inf)
     sizes = rng.geometric(1.0 / MEAN_PLATOON_SIZE, n)
     lanes = rng.choice(len(lane_shares), n, p=lane_shares)
     platoon = np.repeat(np.arange(n), sizes)
     first = np.repeat(np.cumsum(sizes) - sizes, sizes)
     gaps = rng.uniform(*PLATOON_GAP_S, len(platoon))
     gaps[first == np.arange(len(platoon))] = 0.0
-    cumulative = np.cumsum(gaps)
-    depart = starts[platoon] + cumulative - cumulative[first]
+    gap_sum = np.cumsum(gaps)
+    depart = starts[platoon] + gap_sum - gap_sum[first]
     keep = depart < duration
     return depart[keep], lanes[platoon][keep]
 
@@ -145,12 +178,13 @@ def sample_vehicles(
     truck_share: float,
     duration: float,
     n_lanes: int,
+    knots: tuple[tuple[float, float], ...] = (),
 ) -> pd.DataFrame:
-    """One row per vehicle, sorted by departure; ``flows`` maps direction to veh/h."""
+    """One row per vehicle, sorted by departure; ``flows`` maps direction to veh/h (scaled over time by ``knots``)."""
     lane_shares = _lane_shares(n_lanes, truck_share)
     parts = []
     for direction, flow in flows.items():
-        depart, lane = _platoon_departures(rng, flow, duration, lane_shares)
+        depart, lane = _platoon_departures(rng, flow, knots, duration, lane_shares)
         parts.append(pd.DataFrame({"direction": direction, "depart": depart, "lane": lane}))
     vehicles = pd.concat(parts, ignore_index=True)
     vehicles = vehicles.sort_values(["depart", "direction"], kind="stable", ignore_index=True)
@@ -180,7 +214,7 @@ def _vtype_xml(t: dict) -> str:
     )
     return (
         f'  <vType id="{t["type_id"]}" vClass="{VCLASS[cls]}" '
-        f'carFollowModel="IDM" laneChangeModel="LC2013" {sampled} '
+        f'carFollowModel="{CAR_FOLLOW_MODEL}" laneChangeModel="LC2013" {sampled} '
         f'maxSpeedLat="{LANE_WIDTH / t["lc_duration"]:.4f}" '
         f'maxSpeed="{MAX_SPEED[cls]}" speedFactor="1" speedDev="0" '
         f'emergencyDecel="{EMERGENCY_DECEL[cls]}"/>'
@@ -195,8 +229,8 @@ def _vehicle_xml(v: dict) -> str:
     )
 
 
-def write_routes(path: Path, types: pd.DataFrame, vehicles: pd.DataFrame) -> None:
-    route_of = {1: UPPER_EDGE, 2: LOWER_EDGE}
+def write_routes(path: Path, types: pd.DataFrame, vehicles: pd.DataFrame, route_of: dict[int, str]) -> None:
+    """``route_of`` maps driving direction to the space-separated edges of its route."""
     lines = ["<routes>"]
     lines += [_vtype_xml(t) for t in types.to_dict("records")]
     lines += [f'  <route id="r{d}" edges="{edge}"/>' for d, edge in route_of.items()]

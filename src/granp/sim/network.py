@@ -22,11 +22,17 @@ SPEED_LIMIT = 40.0  # m/s; desired speeds come from per-vehicle speed factors
 
 UPPER_EDGE = "upper"
 LOWER_EDGE = "lower"
+# Each carriageway is two edges joined this far downstream of the window; with a lane
+# drop, the second one has its median lane closed (as at roadworks): vehicles there must
+# merge right, the bottleneck where queues form and spill back into the window.
+LANE_DROP_AFTER_WINDOW = 250.0
+OUT_SUFFIX = "_out"
 
 
 @dataclass(frozen=True)
 class RoadLayout:
     lanes_per_direction: int
+    lane_drop: bool = False
 
     @property
     def upper_markings(self) -> list[float]:
@@ -42,6 +48,11 @@ class RoadLayout:
         """SUMO x of the left edge of the observed window (centred on the road)."""
         return (ROAD_LENGTH - WINDOW_LENGTH) / 2
 
+    @property
+    def routes(self) -> dict[int, str]:
+        """Edges of each driving direction's route (1: upper, 2: lower)."""
+        return {1: f"{UPPER_EDGE} {UPPER_EDGE}{OUT_SUFFIX}", 2: f"{LOWER_EDGE} {LOWER_EDGE}{OUT_SUFFIX}"}
+
 
 def build_network(layout: RoadLayout, netconvert: Path, workdir: Path) -> Path:
     """Write two straight one-way edges and convert them into a SUMO network.
@@ -56,36 +67,47 @@ def build_network(layout: RoadLayout, netconvert: Path, workdir: Path) -> Path:
     low = layout.lower_markings
     upper_y = -(up[0] + up[-1]) / 2
     lower_y = -(low[0] + low[-1]) / 2
+    upper_join = layout.window_start - LANE_DROP_AFTER_WINDOW
+    lower_join = layout.window_start + WINDOW_LENGTH + LANE_DROP_AFTER_WINDOW
     nodes = workdir / "road.nod.xml"
     edges = workdir / "road.edg.xml"
+    connections = workdir / "road.con.xml"
     net = workdir / "road.net.xml"
     nodes.write_text(
         "<nodes>\n"
         f'  <node id="u_start" x="{ROAD_LENGTH}" y="{upper_y}"/>\n'
+        f'  <node id="u_join" x="{upper_join}" y="{upper_y}"/>\n'
         f'  <node id="u_end" x="0" y="{upper_y}"/>\n'
         f'  <node id="l_start" x="0" y="{lower_y}"/>\n'
+        f'  <node id="l_join" x="{lower_join}" y="{lower_y}"/>\n'
         f'  <node id="l_end" x="{ROAD_LENGTH}" y="{lower_y}"/>\n'
         "</nodes>\n"
     )
-    edge_attrs = (
-        f'numLanes="{layout.lanes_per_direction}" speed="{SPEED_LIMIT}" '
-        f'width="{LANE_WIDTH}" spreadType="center"'
-    )
-    lanes = ""
-    if layout.lanes_per_direction >= 3:
+    n = layout.lanes_per_direction
+    edge_attrs = f'numLanes="{n}" speed="{SPEED_LIMIT}" width="{LANE_WIDTH}" spreadType="center"'
+    lanes = out_lanes = ""
+    if n >= 3:
         # Lorries rarely use the fast lane of a three-lane German motorway.
-        lanes = f'\n    <lane index="{layout.lanes_per_direction - 1}" disallow="truck"/>\n  '
-    edges.write_text(
-        "<edges>\n"
-        f'  <edge id="{UPPER_EDGE}" from="u_start" to="u_end" {edge_attrs}>{lanes}</edge>\n'
-        f'  <edge id="{LOWER_EDGE}" from="l_start" to="l_end" {edge_attrs}>{lanes}</edge>\n'
-        "</edges>\n"
-    )
+        lanes = out_lanes = f'<lane index="{n - 1}" disallow="truck"/>'
+    if layout.lane_drop:
+        out_lanes = f'<lane index="{n - 1}" disallow="all"/>'
+    kept = n - 1 if layout.lane_drop else n
+    edge_lines, connection_lines = [], []
+    for edge, start, join, end in ((UPPER_EDGE, "u_start", "u_join", "u_end"), (LOWER_EDGE, "l_start", "l_join", "l_end")):
+        edge_lines.append(f'  <edge id="{edge}" from="{start}" to="{join}" {edge_attrs}>{lanes}</edge>')
+        edge_lines.append(f'  <edge id="{edge}{OUT_SUFFIX}" from="{join}" to="{end}" {edge_attrs}>{out_lanes}</edge>')
+        # Lane i continues on lane i; netconvert would otherwise shift lanes at a drop.
+        connection_lines += [
+            f'  <connection from="{edge}" to="{edge}{OUT_SUFFIX}" fromLane="{i}" toLane="{i}"/>' for i in range(kept)
+        ]
+    edges.write_text("<edges>\n" + "\n".join(edge_lines) + "\n</edges>\n")
+    connections.write_text("<connections>\n" + "\n".join(connection_lines) + "\n</connections>\n")
     subprocess.run(
         [
             str(netconvert),
             "--node-files", str(nodes),
             "--edge-files", str(edges),
+            "--connection-files", str(connections),
             "--output-file", str(net),
             # Keep our coordinates: netconvert would otherwise shift the
             # network so that its bounding box starts at the origin.

@@ -51,6 +51,10 @@ class SimConfig:
     flow_lower: float = 3000.0  # veh/h, direction 2 (lower carriageway, towards +x)
     truck_share: float = 0.18
     warmup_s: float = 120.0  # simulated before recording so that the road is filled
+    lane_drop: bool = False  # close the median lane downstream of the window (a bottleneck)
+    # Demand over time: (time s from the start of the warm-up, factor on the flows),
+    # interpolated linearly and held beyond the ends; empty is constant demand.
+    demand_knots: tuple[tuple[float, float], ...] = ()
 
     def __post_init__(self) -> None:
         if self.minutes <= 0:
@@ -63,6 +67,9 @@ class SimConfig:
             raise ValueError("truck_share must lie in [0, 1]")
         if self.warmup_s < 0:
             raise ValueError("warmup_s must not be negative")
+        times = [t for t, _ in self.demand_knots]
+        if times != sorted(times) or any(f < 0 for _, f in self.demand_knots):
+            raise ValueError("demand_knots must have increasing times and non-negative factors")
         if not 0 <= self.seed < 2**31:
             raise ValueError("seed must lie in [0, 2**31) (SUMO's --seed is a 32-bit int)")
 
@@ -80,6 +87,8 @@ class RawTraffic:
     frame_rate: int
     n_frames: int  # frames run 1..n_frames
     collisions: int = 0  # collisions SUMO reported during the whole run
+    requested: int = 0  # vehicles whose departure time falls within the run
+    inserted: int = 0  # of those, vehicles SUMO could put on the road (a queue at the entry blocks it)
 
 
 def simulate(
@@ -90,7 +99,7 @@ def simulate(
     """Simulate ``config`` in ``workdir`` (inputs and SUMO outputs stay there)."""
     workdir = Path(workdir)
     workdir.mkdir(parents=True, exist_ok=True)
-    layout = RoadLayout(config.lanes_per_direction)
+    layout = RoadLayout(config.lanes_per_direction, config.lane_drop)
     net = build_network(layout, _sumo_binary("netconvert"), workdir)
 
     rng = np.random.default_rng(config.seed)
@@ -98,15 +107,17 @@ def simulate(
     types = sample_types(rng)
     flows = {1: config.flow_upper, 2: config.flow_lower}
     demand = sample_vehicles(
-        rng, types, flows, config.truck_share, end_time, config.lanes_per_direction
+        rng, types, flows, config.truck_share, end_time, config.lanes_per_direction, config.demand_knots
     )
     routes = workdir / "demand.rou.xml"
-    write_routes(routes, types, demand)
+    write_routes(routes, types, demand, layout.routes)
 
     fcd = workdir / "fcd.parquet"
     collisions = workdir / "collisions.xml"
-    command = _sumo_command(config, net, routes, fcd, collisions, end_time)
+    statistics = workdir / "statistics.xml"
+    command = _sumo_command(config, net, routes, fcd, collisions, statistics, end_time)
     _run_with_progress(command, end_time, workdir / "sumo.log", progress)
+    inserted = int(ET.parse(statistics).getroot().find("vehicles").attrib["inserted"])
 
     tracks = _tracks_from_fcd(fcd, demand, layout, config)
     tracks, vehicles = _number_vehicles(tracks, demand)
@@ -118,6 +129,8 @@ def simulate(
         frame_rate=FRAME_RATE,
         n_frames=config.n_frames,
         collisions=len(ET.parse(collisions).getroot()),
+        requested=len(demand),
+        inserted=inserted,
     )
 
 
@@ -130,7 +143,7 @@ def _sumo_binary(name: str) -> Path:
 
 
 def _sumo_command(
-    config: SimConfig, net: Path, routes: Path, fcd: Path, collisions: Path, end_time: float
+    config: SimConfig, net: Path, routes: Path, fcd: Path, collisions: Path, statistics: Path, end_time: float
 ) -> list[str]:
     return [
         str(_sumo_binary("sumo")),
@@ -145,6 +158,7 @@ def _sumo_command(
         "--time-to-teleport", "-1",
         "--collision.action", "warn",
         "--collision-output", str(collisions),
+        "--statistic-output", str(statistics),
         "--fcd-output", str(fcd),
         "--fcd-output.attributes", "x,y,speed,acceleration",
         # Of the warm-up only the smoothing's history is needed.
