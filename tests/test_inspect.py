@@ -36,3 +36,37 @@ def test_inspect_text(tmp_path, capsys):
 
 def test_collision_is_detected():
     assert recording_stats(handmade_recording(collide=True))["collisions"] == 1
+
+
+def test_time_space_points_known_answers():
+    from granp.plots.time_space import time_space_points
+
+    rec = handmade_recording()
+    p2 = time_space_points(rec, 2)
+    # Vehicles 1, 2, 4 (direction 2) for 4 s at 25 Hz, drawn at 5 Hz: 20 points each.
+    assert len(p2["time_s"]) == 3 * 20
+    assert sorted(set(p2["time_s"].round(2)))[:3] == [0.0, 0.2, 0.4]
+    # Positions from the upstream end of the observed road: vehicles 1 and 4 start at its lowest x (100 m).
+    assert p2["position_m"].min() == pytest.approx(0.0, abs=0.01)
+    assert p2["speed_kmh"] == pytest.approx(108.0, abs=0.05)
+    p1 = time_space_points(rec, 1)
+    # Direction 1 drives towards -x: the truck starts at the largest x, so at position 0, then advances 27.5 m/s.
+    first = p1["time_s"] == 0
+    assert sorted(p1["position_m"][first].round(1)) == [0.0, 40.0]
+    # The last point drawn is frame 96 (t = 3.8 s).
+    assert p1["position_m"].max() == pytest.approx(40 + 27.5 * 3.8, abs=0.05)
+
+
+def test_inspect_plot_writes_a_png(tmp_path, capsys):
+    write_recording(handmade_recording(), tmp_path / "highd")
+    out = tmp_path / "figs" / "ts.png"
+    assert main(["inspect", str(tmp_path / "highd"), "--plot", str(out)]) == 0
+    assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert not list(out.parent.glob(".*tmp*"))
+
+
+def test_inspect_plot_needs_png(tmp_path, capsys):
+    write_recording(handmade_recording(), tmp_path)
+    assert main(["inspect", str(tmp_path), "--plot", str(tmp_path / "ts.jpg")]) == 2
+    assert "expected a .png file name" in capsys.readouterr().err
+    assert not (tmp_path / "ts.jpg").exists()

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 
 from granp import __version__
@@ -19,8 +20,15 @@ def _positive_int(text: str) -> int:
 
 def _positive_float(text: str) -> float:
     value = float(text)
-    if value <= 0:
-        raise argparse.ArgumentTypeError(f"must be positive, got {value}")
+    if not math.isfinite(value) or value <= 0:
+        raise argparse.ArgumentTypeError(f"must be a positive number, got {text}")
+    return value
+
+
+def _seed(text: str) -> int:
+    value = int(text)
+    if not 0 <= value < 2**32:
+        raise argparse.ArgumentTypeError(f"must be in 0 .. 2^32 - 1, got {value}")
     return value
 
 
@@ -43,7 +51,16 @@ def cmd_inspect(args: argparse.Namespace) -> None:
     from granp.datasets.highd import list_recordings, read_recording
     from granp.datasets.inspect import format_stats, recording_stats
 
-    stats = [recording_stats(read_recording(args.dir, i)) for i in list_recordings(args.dir)]
+    stats, recordings = [], []
+    for i in list_recordings(args.dir):
+        rec = read_recording(args.dir, i)
+        stats.append(recording_stats(rec))
+        if args.plot:  # only then are all recordings held at once
+            recordings.append(rec)
+    if args.plot:
+        from granp.plots.time_space import time_space_figure
+
+        print(f"wrote {time_space_figure(recordings, args.plot)}", file=sys.stderr)
     if args.json:
         print(json.dumps({"recordings": stats}, indent=2))
     else:
@@ -96,7 +113,8 @@ def cmd_train(args: argparse.Namespace) -> None:
     from granp.config import TrainConfig
     from granp.training.train import train
 
-    cfg = TrainConfig.load(args.config, max_epochs=args.max_epochs, max_minutes=args.max_minutes, seed=args.seed)
+    cfg = TrainConfig.load(args.config, max_epochs=args.max_epochs, max_steps=args.max_steps, max_minutes=args.max_minutes,
+                           seed=args.seed, checkpoint_every_n_steps=args.checkpoint_every)  # fmt: skip
     if args.init:
         from granp.training.init import init_config
 
@@ -148,7 +166,7 @@ def cmd_plot(args: argparse.Namespace) -> None:
 
     ckpt = Path(args.ckpt)
     model = load_checkpoint(ckpt, needs="attention" if args.figure == "attention" else None).model
-    split = PreparedData(args.data).split(args.split)
+    split = model.prediction_set(PreparedData(args.data).split(args.split))  # scene context: batches carry it
     title = f"{model.__class__.__name__} ({ckpt.name})"
     out = Path(args.out)
     if args.figure == "calibration":
@@ -191,8 +209,15 @@ def cmd_sweep(args: argparse.Namespace) -> None:
     print(f"wrote {Path(args.out) / 'sweep.json'}")
 
 
+class _Parser(argparse.ArgumentParser):
+    """Usage errors on one line (`granp train: error: ...`, exit 2); --help still shows the usage."""
+
+    def error(self, message: str):
+        self.exit(2, f"{self.prog}: error: {message}\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog="granp",
         description="Highway trajectory prediction with calibrated uncertainty (GRANP) and its experiments.",
     )
@@ -212,7 +237,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", required=True, help="output folder")
     p.add_argument("--recordings", type=_positive_int, default=1, help="number of recordings (default 1)")
     p.add_argument("--minutes", type=_positive_float, default=15.0, help="recorded minutes per recording (default 15)")
-    p.add_argument("--seed", type=int, default=0, help="random seed; the same seed gives byte-identical files (default 0)")
+    p.add_argument("--seed", type=_seed, default=0, help="random seed; the same seed gives byte-identical files (default 0)")
     p.add_argument("--lanes-per-direction", type=int, choices=(2, 3), default=3, help="lanes per carriageway (default 3)")
     p.add_argument("--profile", choices=("freeflow", "mixed", "congested"), default="mixed", help="traffic profile (default mixed)")
     p.add_argument("--flow", type=_positive_float, default=None, help="base demand in vehicles per hour per direction, overriding the profile's (default: spread over the profile's range)")
@@ -230,6 +255,8 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("dir", help="folder holding NN_tracks.csv, NN_tracksMeta.csv, NN_recordingMeta.csv")
     p.add_argument("--json", action="store_true", help="print JSON instead of text")
+    p.add_argument("--plot", default=None, metavar="OUT.png",
+                   help="also draw a time-space diagram (position vs time coloured by speed) per recording and direction")  # fmt: skip
     p.set_defaults(func=cmd_inspect)
 
     p = sub.add_parser("convert", help="convert other datasets to highD-format recordings")
@@ -312,8 +339,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", required=True, help="run folder")
     p.add_argument("--config", default=None, help="YAML file: training options and the model's `options:` (see README)")
     p.add_argument("--max-epochs", type=_positive_int, default=None, help="epochs (default 100)")
+    p.add_argument("--max-steps", type=_positive_int, default=None, help="stop after this many optimiser steps")
     p.add_argument("--max-minutes", type=_positive_float, default=None, help="stop after this much training time")
-    p.add_argument("--seed", type=int, default=None, help="random seed (default 0)")
+    p.add_argument("--checkpoint-every", type=_positive_int, default=None,
+                   help="save the resume point checkpoints/last.ckpt every N steps (default 200), besides every epoch's end")
+    p.add_argument("--seed", type=_seed, default=None, help="random seed (default 0)")
     p.add_argument("--resume", action="store_true", help="continue the run in --out from its last checkpoint")
     p.add_argument(
         "--init",
@@ -337,7 +367,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--data", required=True, help="prepared dataset folder")
     p.add_argument("--split", default="test", choices=("train", "val", "test"), help="split to evaluate (default test)")
     p.add_argument("--json", default=None, help="write the metrics to this JSON file")
-    p.add_argument("--seed", type=int, default=0, help="seed of the z samples (default 0)")
+    p.add_argument("--seed", type=_seed, default=0, help="seed of the z samples (default 0)")
     p.add_argument("--ablate", default=None, choices=("deterministic", "latent", "context"),
                    help="GRANP: replace r* (deterministic) or z (latent) by its average over the split's scenes, or take "
                    "each scene's context from another scene (context: the same recording 60 s away)")  # fmt: skip
@@ -354,7 +384,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--data", required=True, help="prepared dataset folder")
     p.add_argument("--out", required=True, help="output folder")
     p.add_argument("--split", default="test", choices=("train", "val", "test"), help="split to evaluate (default test)")
-    p.add_argument("--seed", type=int, default=0, help="seed of the z samples (default 0)")
+    p.add_argument("--seed", type=_seed, default=0, help="seed of the z samples (default 0)")
     p.set_defaults(func=cmd_ablate)
 
     p = sub.add_parser(
@@ -369,7 +399,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--models", default="cv,slstm,cslstm,nlslstm,sgan,granp", help="comma-separated model names")
     p.add_argument("--out", required=True, help="output folder")
     p.add_argument("--max-minutes-per-model", type=_positive_float, default=20.0, help="training budget per model (default 20)")
-    p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    p.add_argument("--seed", type=_seed, default=0, help="random seed (default 0)")
     p.add_argument("--ckpt-dir", default=None, help="load NAME.ckpt from this folder instead of training")
     p.set_defaults(func=cmd_benchmark)
 
@@ -415,7 +445,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--heads", type=_int_list, default=[2, 4, 8], help="attention heads (default 2,4,8)")
     p.add_argument("--out", required=True, help="output folder")
     p.add_argument("--max-minutes-per-run", type=_positive_float, default=10.0, help="training budget per run (default 10)")
-    p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    p.add_argument("--seed", type=_seed, default=0, help="random seed (default 0)")
     p.set_defaults(func=cmd_sweep)
     return parser
 
@@ -428,7 +458,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"granp {args.command}: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
-        print(f"granp {args.command}: interrupted; rerun the same command to resume", file=sys.stderr)
+        how = "rerun with --resume" if args.command == "train" else "rerun the same command to resume"
+        print(f"granp {args.command}: interrupted; {how}", file=sys.stderr)
         return 130
     return 0
 
