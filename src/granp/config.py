@@ -29,6 +29,7 @@ class TrainConfig:
     max_minutes: float | None = None
     seed: int = 0
     grad_clip: float = 5.0
+    init: str | None = None  # checkpoint whose weights start the run (granp train --init; see training/init.py)
     # hardware (Lightning's options)
     accelerator: str = "auto"
     devices: str | int = "auto"

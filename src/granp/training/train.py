@@ -17,6 +17,7 @@ from granp.config import TrainConfig
 from granp.datasets.datamodule import PreparedDataModule
 from granp.errors import GranpError
 from granp.report import RUN_INFO
+from granp.training.init import init_stats, load_init_weights
 from granp.training.lit_model import LitModel
 
 CONFIG_NAME = "config.yaml"
@@ -62,7 +63,9 @@ def train(data: str | Path, out: str | Path, cfg: TrainConfig, resume: bool = Fa
     L.seed_everything(cfg.seed, workers=True, verbose=False)
     dm = PreparedDataModule(data, seed=cfg.seed, num_workers=cfg.num_workers, drop_last=True)
     dm.setup()
-    module = LitModel(cfg.to_dict(), dm.data.stats, dm.data.protocol.to_dict())
+    # A fine-tuned model keeps its checkpoint's normalisation (training/init.py says why).
+    stats = init_stats(cfg.init, dm.data.protocol, data) if cfg.init else dm.data.stats
+    module = LitModel(cfg.to_dict(), stats, dm.data.protocol.to_dict())
     dm.batch_size = module.model.loader_batch_size(cfg.batch_size)
     train_split = dm.splits["train"]
     if len(train_split) <= dm.batch_size:
@@ -70,6 +73,8 @@ def train(data: str | Path, out: str | Path, cfg: TrainConfig, resume: bool = Fa
     if len(dm.splits["val"]) == 0:
         raise GranpError(f"{data}: the validation split is empty")
     if not resume:
+        if cfg.init:
+            load_init_weights(module, cfg.init)
         module.model.setup_training(train_split, cfg.seed)
 
     ckpt_dir = out / "checkpoints"
