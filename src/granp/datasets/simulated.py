@@ -43,7 +43,9 @@ def recording_flows(cfg: DatasetConfig) -> list[tuple[float, float]]:
     rng = np.random.default_rng(cfg.seed)
     if cfg.flow is not None:
         return [(cfg.flow, cfg.flow)] * cfg.recordings
-    flow_range = PROFILES[cfg.profile].flow_range
+    profile = PROFILES[cfg.profile]
+    scale = (cfg.lanes_per_direction - 1) / 2 if profile.lane_drop else 1.0
+    flow_range = np.array(profile.flow_range) * scale
     base = np.linspace(*flow_range, cfg.recordings) if cfg.recordings > 1 else np.array([np.mean(flow_range)])
     # The two directions of one recording differ a little, as on a real road.
     skew = rng.uniform(0.85, 1.0, size=(cfg.recordings, 2))

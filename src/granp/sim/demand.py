@@ -32,11 +32,18 @@ class Spread:
 
 
 # Per-type parameters, named as SUMO's vType attributes except lc_duration
-# (seconds), which becomes the lateral speed maxSpeedLat. IDM: accel = a,
-# decel = comfortable b, tau = desired time gap T, minGap = s0. LC2013:
-# lcSpeedGain/lcKeepRight trade overtaking against returning to the right;
-# lorries keep right strongly and, their desired speeds being close, rarely
-# find an overtaking worthwhile.
+# (seconds), which becomes the lateral speed maxSpeedLat. EIDM (SUMO's Extended
+# IDM, Salles et al. 2020, with Treiber's Human Driver Model errors): accel = a,
+# decel = comfortable b, tau = desired time gap T, minGap = s0; sigmaerror is
+# the standard deviation (m/s^2) of a driving error added to the acceleration,
+# a Wiener-like process with correlation time tPersDrive: drivers drift around
+# their desired speed and do not hold a gap exactly, which is what makes real
+# longitudinal motion hard to extrapolate. sigmagap/sigmaleader are errors in
+# the perceived gap and leader speed, treaction the time between action points
+# (reaction time). LC2013: lcSpeedGain/lcKeepRight trade overtaking against
+# returning to the right; with fluctuating speeds, a smaller lcSpeedGain keeps
+# the lane-change rate at highD's. Lorries keep right strongly and, their
+# desired speeds being close, rarely find an overtaking worthwhile.
 CAR_SPREADS = {
     "length": Spread(4.6, 0.4, 3.6, 5.6),
     "width": Spread(1.85, 0.08, 1.6, 2.05),
@@ -44,18 +51,16 @@ CAR_SPREADS = {
     "decel": Spread(2.8, 0.5, 1.8, 4.0),
     "tau": Spread(1.0, 0.25, 0.6, 1.8),
     "minGap": Spread(2.5, 0.5, 1.5, 4.0),
-    "lcSpeedGain": Spread(1.5, 0.5, 0.5, 3.0),
+    "lcSpeedGain": Spread(0.6, 0.25, 0.1, 1.5),
     "lcKeepRight": Spread(1.2, 0.4, 0.3, 3.0),
     "lcAssertive": Spread(1.3, 0.2, 1.0, 2.0),
     "lcCooperative": Spread(0.8, 0.2, 0.3, 1.0),
     "lc_duration": Spread(3.5, 0.6, 2.5, 5.0),
-    **{name: Spread(*v) for name, v in {
-        "sigmaerror": (0.25, 0.08, 0.1, 0.45),
-        "tPersDrive": (4.0, 1.0, 2.0, 6.0),
-        "sigmagap": (0.1, 0.03, 0.03, 0.2),
-        "sigmaleader": (0.02, 0.01, 0.0, 0.05),
-        "treaction": (0.6, 0.15, 0.3, 1.0),
-    }.items()},
+    "sigmaerror": Spread(0.25, 0.08, 0.1, 0.45),
+    "tPersDrive": Spread(4.0, 1.0, 2.0, 6.0),
+    "sigmagap": Spread(0.05, 0.02, 0.0, 0.1),
+    "sigmaleader": Spread(0.02, 0.01, 0.0, 0.05),
+    "treaction": Spread(0.5, 0.1, 0.3, 0.8),
 }
 TRUCK_SPREADS = {
     "length": Spread(14.5, 3.0, 9.0, 18.75),
@@ -64,18 +69,16 @@ TRUCK_SPREADS = {
     "decel": Spread(2.0, 0.3, 1.4, 3.0),
     "tau": Spread(1.4, 0.25, 1.0, 2.2),
     "minGap": Spread(3.0, 0.5, 2.0, 4.5),
-    "lcSpeedGain": Spread(0.8, 0.3, 0.2, 1.5),
+    "lcSpeedGain": Spread(0.3, 0.1, 0.1, 0.8),
     "lcKeepRight": Spread(6.0, 2.0, 3.0, 10.0),
     "lcAssertive": Spread(1.0, 0.1, 0.8, 1.2),
     "lcCooperative": Spread(0.9, 0.1, 0.5, 1.0),
     "lc_duration": Spread(4.5, 0.6, 3.5, 6.0),
-    **{name: Spread(*v) for name, v in {
-        "sigmaerror": (0.15, 0.05, 0.05, 0.3),
-        "tPersDrive": (5.0, 1.0, 3.0, 7.0),
-        "sigmagap": (0.1, 0.03, 0.03, 0.2),
-        "sigmaleader": (0.02, 0.01, 0.0, 0.05),
-        "treaction": (0.7, 0.15, 0.4, 1.0),
-    }.items()},
+    "sigmaerror": Spread(0.15, 0.05, 0.05, 0.3),
+    "tPersDrive": Spread(5.0, 1.0, 3.0, 7.0),
+    "sigmagap": Spread(0.05, 0.02, 0.0, 0.1),
+    "sigmaleader": Spread(0.02, 0.01, 0.0, 0.05),
+    "treaction": Spread(0.5, 0.1, 0.3, 0.8),
 }
 # Desired speeds in km/h, drawn per vehicle. German lorries are limited to
 # 80 km/h by law but to about 90 km/h by their governors; in a busy right lane

@@ -23,8 +23,10 @@ SPEED_LIMIT = 40.0  # m/s; desired speeds come from per-vehicle speed factors
 UPPER_EDGE = "upper"
 LOWER_EDGE = "lower"
 # Each carriageway is two edges joined this far downstream of the window; with a lane
-# drop, the second one has its median lane closed (as at roadworks): vehicles there must
-# merge right, the bottleneck where queues form and spill back into the window.
+# drop, the second one has its median lane closed (as at roadworks) and the closed
+# lane's traffic merges into its right neighbour at a zipper node, taking turns with
+# it: the bottleneck where queues form and spill back into the window. (A plain lane
+# end, where vehicles must find a gap by themselves, jams to a standstill.)
 LANE_DROP_AFTER_WINDOW = 250.0
 OUT_SUFFIX = "_out"
 
@@ -73,13 +75,14 @@ def build_network(layout: RoadLayout, netconvert: Path, workdir: Path) -> Path:
     edges = workdir / "road.edg.xml"
     connections = workdir / "road.con.xml"
     net = workdir / "road.net.xml"
+    join_type = "zipper" if layout.lane_drop else "priority"
     nodes.write_text(
         "<nodes>\n"
         f'  <node id="u_start" x="{ROAD_LENGTH}" y="{upper_y}"/>\n'
-        f'  <node id="u_join" x="{upper_join}" y="{upper_y}"/>\n'
+        f'  <node id="u_join" x="{upper_join}" y="{upper_y}" type="{join_type}"/>\n'
         f'  <node id="u_end" x="0" y="{upper_y}"/>\n'
         f'  <node id="l_start" x="0" y="{lower_y}"/>\n'
-        f'  <node id="l_join" x="{lower_join}" y="{lower_y}"/>\n'
+        f'  <node id="l_join" x="{lower_join}" y="{lower_y}" type="{join_type}"/>\n'
         f'  <node id="l_end" x="{ROAD_LENGTH}" y="{lower_y}"/>\n'
         "</nodes>\n"
     )
@@ -96,9 +99,10 @@ def build_network(layout: RoadLayout, netconvert: Path, workdir: Path) -> Path:
     for edge, start, join, end in ((UPPER_EDGE, "u_start", "u_join", "u_end"), (LOWER_EDGE, "l_start", "l_join", "l_end")):
         edge_lines.append(f'  <edge id="{edge}" from="{start}" to="{join}" {edge_attrs}>{lanes}</edge>')
         edge_lines.append(f'  <edge id="{edge}{OUT_SUFFIX}" from="{join}" to="{end}" {edge_attrs}>{out_lanes}</edge>')
-        # Lane i continues on lane i; netconvert would otherwise shift lanes at a drop.
+        # Lane i continues on lane i (netconvert would otherwise shift lanes at a drop).
+        pairs = [(i, i) for i in range(kept)] + ([(n - 1, n - 2)] if layout.lane_drop else [])
         connection_lines += [
-            f'  <connection from="{edge}" to="{edge}{OUT_SUFFIX}" fromLane="{i}" toLane="{i}"/>' for i in range(kept)
+            f'  <connection from="{edge}" to="{edge}{OUT_SUFFIX}" fromLane="{a}" toLane="{b}"/>' for a, b in pairs
         ]
     edges.write_text("<edges>\n" + "\n".join(edge_lines) + "\n</edges>\n")
     connections.write_text("<connections>\n" + "\n".join(connection_lines) + "\n</connections>\n")

@@ -15,7 +15,9 @@ from dataclasses import dataclass
 class Profile:
     name: str
     lane_drop: bool
-    flow_range: tuple[float, float]  # base demand per direction (veh/h), spread over the recordings of a call
+    # Base demand per direction (veh/h) for three lanes, spread over the recordings of a
+    # call; with a lane drop it scales with the lanes left at the bottleneck.
+    flow_range: tuple[float, float]
     warmup_s: float
     # Demand factor on the base flow: (time s from the start of the recorded period, factor),
     # interpolated linearly; a negative time lies in the warm-up. With `period_s`, the knots
@@ -47,18 +49,18 @@ PROFILES = {
     "mixed": Profile(
         "mixed",
         lane_drop=True,
-        flow_range=(1600.0, 2000.0),
+        flow_range=(2000.0, 2400.0),
         warmup_s=120.0,
-        knots=((0.0, 1.0), (60.0, 1.0), (120.0, 2.0), (300.0, 2.0), (360.0, 0.6), (600.0, 0.6)),
+        knots=((0.0, 1.0), (60.0, 1.0), (120.0, 1.35), (360.0, 1.35), (420.0, 0.8), (600.0, 0.8)),
         period_s=600.0,
     ),
     # A queue built during the warm-up, then demand near the merge's discharge rate.
     "congested": Profile(
         "congested",
         lane_drop=True,
-        flow_range=(2200.0, 2400.0),
+        flow_range=(2800.0, 3200.0),
         warmup_s=300.0,
-        knots=((-300.0, 1.6), (-100.0, 1.6), (-40.0, 1.0)),
+        knots=((-300.0, 1.3), (-100.0, 1.3), (-40.0, 1.0)),
     ),
 }
 DEFAULT_PROFILE = "mixed"

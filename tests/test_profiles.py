@@ -1,0 +1,75 @@
+"""Traffic profiles: demand knots, a short congested run, byte-identical output for every profile."""
+
+import json
+
+import numpy as np
+import pytest
+
+from granp.sim.profiles import PROFILES
+
+pytest.importorskip("sumo")
+
+from granp.datasets.prepare import prepare  # noqa: E402
+from granp.datasets.prepared import PreparedData  # noqa: E402
+from granp.datasets.protocol import LON_BRAKE  # noqa: E402
+from granp.datasets.simulated import DatasetConfig, simulate_dataset  # noqa: E402
+from granp.errors import GranpError  # noqa: E402
+from granp.sim.demand import demand_rate  # noqa: E402
+
+SHORT = {"freeflow": 0.25, "mixed": 0.25, "congested": 0.5}  # recorded minutes per test run
+
+
+def test_mixed_cycle_repeats_and_warmup_knots_shift():
+    mixed = PROFILES["mixed"]
+    knots = mixed.demand_knots(1200.0)
+    cycle = [k for k in mixed.knots if k[0] >= 0]
+    assert len(knots) == 3 * len(cycle)  # cycles start at 0, 600 and 1200 s of the recording
+    assert knots[len(cycle)] == (mixed.warmup_s + 600.0 + cycle[0][0], cycle[0][1])
+    congested = PROFILES["congested"].demand_knots(900.0)
+    assert congested[0][0] == 0.0  # the first knot at the start of the warm-up
+    assert PROFILES["freeflow"].demand_knots(900.0) == ()
+
+
+def test_demand_rate_interpolates_and_holds():
+    rate = demand_rate(2000.0, ((100.0, 1.0), (200.0, 2.0)), np.array([0.0, 150.0, 300.0]))
+    assert rate.tolist() == [2000.0, 3000.0, 4000.0]
+
+
+def test_unknown_profile_is_rejected():
+    with pytest.raises(GranpError, match="unknown profile 'jam'"):
+        DatasetConfig(recordings=1, minutes=1, seed=0, profile="jam")
+
+
+def _run(root, profile, seed=0):
+    cfg = DatasetConfig(recordings=1, minutes=SHORT[profile], seed=seed, profile=profile)
+    simulate_dataset(root, cfg, workers=1, progress=False)
+    return root
+
+
+@pytest.fixture(scope="module")
+def congested(tmp_path_factory):
+    return _run(tmp_path_factory.mktemp("congested"), "congested")
+
+
+def test_congested_brakes_without_collisions(congested, tmp_path):
+    sim = json.loads((congested / "simulation.json").read_text())
+    assert sim["profile"]["name"] == "congested" and sim["profile"]["lane_drop"] is True
+    (rec,) = sim["recordings"]
+    assert rec["collisions"] == 0
+    assert 0 < rec["inserted_vehicles"] <= rec["requested_vehicles"]
+    prepare(congested, tmp_path / "prep", log=lambda *_: None)
+    data = PreparedData(tmp_path / "prep")
+    lon = np.concatenate([data.split(s).s["lon"] for s in ("train", "val", "test")])
+    assert (lon == LON_BRAKE).sum() > 0
+    speed_kmh = data.frames["speed"] * 3.6
+    assert speed_kmh.min() < 30.0
+
+
+@pytest.mark.parametrize("profile", sorted(SHORT))
+def test_every_profile_is_byte_identical_for_a_seed(profile, congested, tmp_path):
+    first = congested if profile == "congested" else _run(tmp_path / "a", profile)
+    second = _run(tmp_path / "b", profile)
+    names = sorted(p.name for p in first.iterdir())
+    assert names == sorted(p.name for p in second.iterdir())
+    for name in names:
+        assert (first / name).read_bytes() == (second / name).read_bytes(), name
