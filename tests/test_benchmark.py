@@ -4,7 +4,7 @@ import shutil
 import pytest
 import yaml
 
-from granp.benchmark import CONFIG_ENV, DONE, format_markdown, model_config, run_benchmark
+from granp.benchmark import CONFIG_ENV, format_markdown, model_config, run_benchmark
 from granp.cli import main
 from granp.errors import GranpError
 
@@ -58,7 +58,7 @@ def test_benchmark_writes_json_and_table(bench):
     rows = [line for line in md.splitlines() if line.startswith("| ") and " s |" in line]
     assert len(rows) == 15 and all(line.count("|") == 5 for line in rows)
     assert all("**" in line for line in rows)  # a best value per row
-    assert (bench / "runs" / "slstm" / DONE).exists()
+    assert json.loads((bench / "runs" / "slstm" / "run.json").read_text())["finished"] is True
 
 
 def test_benchmark_reuses_a_finished_run_and_loads_checkpoints(bench, tiny_prepared, tiny_configs, tmp_path, monkeypatch, capsys):

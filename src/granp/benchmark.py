@@ -15,11 +15,10 @@ packaged one (granp/configs/NAME.yaml, the paper's settings), else TrainConfig's
 defaults with `model: NAME`. The time budget and seed always come from the arguments.
 
 Resuming: a run is finished when `train` returned normally (its epochs done or its
-time budget spent); the benchmark then writes OUT/runs/NAME/benchmark_done.json with
-the configuration and the checkpoint, and a later call with the same configuration
-reuses the checkpoint without training (another configuration is an error: choose
-another OUT). A run without that file but with a checkpoint to resume from (an
-interrupted benchmark) is resumed; one without any checkpoint is started again.
+time budget spent; its run.json then says "finished"). A later call reuses it without
+training only if its configuration, budget, seed and data (hash) are the same; another
+is an error (choose another OUT). An unfinished run with a checkpoint (an interrupted
+benchmark) is resumed, one without any is started again (see granp.runs).
 Evaluations are always recomputed, so every number in the outputs comes from this call.
 """
 
@@ -28,7 +27,6 @@ from __future__ import annotations
 import json
 import math
 import os
-import shutil
 from pathlib import Path
 
 import granp
@@ -37,13 +35,12 @@ from granp.config import TrainConfig
 from granp.errors import GranpError
 
 CONFIG_ENV = "GRANP_BENCHMARK_CONFIGS"
-DONE = "benchmark_done.json"
 PACKAGED_CONFIGS = Path(granp.__file__).resolve().parent / "configs"
 
 # Keys of every evaluation (granp.evaluate.evaluate); anything else is a model's extra figure.
 STANDARD_KEYS = {
     "model", "split", "n_samples", "horizons_s", "rmse_m", "nll_nats_m", "nll_nats_ft", "coverage95",
-    "agent", "by_maneuver", "checkpoint", "inference_ms_per_1000", "note",
+    "agent", "by_maneuver", "checkpoint", "inference_ms_per_1000", "note", "data_sha256", "seed",
 }  # fmt: skip
 EXTRA_LABELS = {
     "nll_zsamples_nats_m": "NLL of the mixture over z samples (nats, m)",
@@ -69,33 +66,21 @@ def model_config(name: str, max_minutes: float | None, seed: int, configs: str |
     return cfg, path
 
 
-def trained_checkpoint(data: str | Path, run: Path, cfg: TrainConfig, log=print) -> Path:
-    """Train `cfg` into `run` unless a finished run with the same configuration is there."""
-    from granp.training.train import CONFIG_NAME, resume_checkpoint, train
+def trained_checkpoint(data: str | Path, run: Path, cfg: TrainConfig, data_sha256: str, log=print) -> Path:
+    """Train `cfg` into `run` unless a run finished with the same configuration, budget and data is there."""
+    from granp.runs import finished_checkpoint, resume_checkpoint
+    from granp.training.train import train
 
-    done = run / DONE
-    if done.exists():
-        info = json.loads(done.read_text())
-        if info.get("config") != cfg.to_dict():
-            raise GranpError(f"{run}: holds a finished run with other options; choose another --out or remove it")
-        ckpt = run / info["checkpoint"]
-        if not ckpt.exists():
-            raise GranpError(f"{ckpt}: checkpoint of the finished run is missing; remove {run} to train again")
+    ckpt = finished_checkpoint(run, cfg, data_sha256)
+    if ckpt is not None:
         log(f"{cfg.model}: reusing the finished run in {run}")
         return ckpt
-    resume = False
-    if (run / CONFIG_NAME).exists():
-        if resume_checkpoint(run) is not None:
-            resume = True
-            log(f"{cfg.model}: resuming the unfinished run in {run}")
-        else:  # stopped before its first checkpoint: nothing to keep
-            shutil.rmtree(run)
-    if not resume:
+    resume = resume_checkpoint(run) is not None
+    if resume:
+        log(f"{cfg.model}: resuming the unfinished run in {run}")
+    else:
         log(f"{cfg.model}: training into {run} (at most {cfg.max_minutes} min, {cfg.max_epochs} epochs)")
-    best = train(data, run, cfg, resume=resume, progress=False)
-    with atomic_path(done) as tmp:
-        tmp.write_text(json.dumps({"config": cfg.to_dict(), "checkpoint": str(best.relative_to(run))}, indent=2) + "\n")
-    return best
+    return train(data, run, cfg, resume=resume, progress=False)
 
 
 def run_benchmark(data, models: list[str], out, max_minutes_per_model: float = 20.0, seed: int = 0,
@@ -111,6 +96,11 @@ def run_benchmark(data, models: list[str], out, max_minutes_per_model: float = 2
     for name in models:
         if name != "cv":
             model_class(name)  # fails clearly on an unknown name, before any training
+    from granp.datasets.prepared import PreparedData
+
+    data_sha256 = PreparedData(data).sha256
+    configs_of = {name: model_config(name, max_minutes_per_model, seed, configs) for name in models
+                  if name != "cv" and ckpt_dir is None}  # fmt: skip
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     results, train_configs = [], {}
@@ -122,9 +112,9 @@ def run_benchmark(data, models: list[str], out, max_minutes_per_model: float = 2
             if not ckpt.exists():
                 raise GranpError(f"{ckpt}: checkpoint not found (--ckpt-dir needs NAME.ckpt for every trained model)")
         else:
-            cfg, path = model_config(name, max_minutes_per_model, seed, configs)
+            cfg, path = configs_of[name]
             train_configs[name] = {"file": str(path) if path else None, **cfg.to_dict()}
-            ckpt = trained_checkpoint(data, out / "runs" / name, cfg, log)
+            ckpt = trained_checkpoint(data, out / "runs" / name, cfg, data_sha256, log)
         log(f"{name}: evaluating on the test split")
         results.append(evaluate(name, data, "test", ckpt, seed=seed))
     summary = {
@@ -132,6 +122,7 @@ def run_benchmark(data, models: list[str], out, max_minutes_per_model: float = 2
         "max_minutes_per_model": None if ckpt_dir is not None else max_minutes_per_model,
         "seed": seed,
         "data": str(Path(data).resolve()),
+        "data_sha256": data_sha256,
         "ckpt_dir": str(Path(ckpt_dir).resolve()) if ckpt_dir is not None else None,
         "train_configs": train_configs,
     }

@@ -11,6 +11,7 @@ Defaults come from the paper; a YAML file overrides them, the command line overr
 
 from __future__ import annotations
 
+import math
 from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 
@@ -26,8 +27,10 @@ class TrainConfig:
     lr: float = 5e-4
     batch_size: int = 128  # target samples per batch
     max_epochs: int = 100
+    max_steps: int | None = None  # optimiser steps; with max_epochs, whichever comes first
     max_minutes: float | None = None
     seed: int = 0
+    checkpoint_every_n_steps: int = 200  # resume point (checkpoints/last.ckpt), besides every epoch's end
     grad_clip: float = 5.0
     init: str | None = None  # checkpoint whose weights start the run (granp train --init; see training/init.py)
     # hardware (Lightning's options)
@@ -39,6 +42,22 @@ class TrainConfig:
     def __post_init__(self):
         from granp.models.registry import model_options
 
+        check_types(self)
+        for name, ok, need in (
+            ("lr", self.lr > 0, "positive"),
+            ("batch_size", self.batch_size >= 1, "at least 1"),
+            ("max_epochs", self.max_epochs >= 1, "at least 1"),
+            ("max_steps", self.max_steps is None or self.max_steps >= 1, "at least 1"),
+            ("max_minutes", self.max_minutes is None or self.max_minutes > 0, "positive"),
+            ("seed", 0 <= self.seed < 2**32, "in 0 .. 2^32 - 1"),
+            ("checkpoint_every_n_steps", self.checkpoint_every_n_steps >= 1, "at least 1"),
+            ("grad_clip", self.grad_clip >= 0, "0 (off) or positive"),
+            ("num_workers", self.num_workers >= 0, "0 or positive"),
+        ):
+            if not ok:
+                raise GranpError(f"option '{name}': must be {need}, got {getattr(self, name)!r}")
+        if not isinstance(self.options, dict):
+            raise GranpError(f"option 'options': expected a mapping of the model's options, got {self.options!r}")
         # Resolve the model's options now, so the saved config lists every value used.
         self.options = asdict(model_options(self.model, self.options))
 
@@ -49,7 +68,10 @@ class TrainConfig:
             path = Path(path)
             if not path.exists():
                 raise GranpError(f"{path}: config file not found")
-            loaded = yaml.safe_load(path.read_text()) or {}
+            try:
+                loaded = yaml.safe_load(path.read_text()) or {}
+            except yaml.YAMLError as exc:
+                raise GranpError(f"{path}: not valid YAML ({' '.join(str(exc).split())})") from None
             if not isinstance(loaded, dict):
                 raise GranpError(f"{path}: expected a mapping of option: value")
             values.update(loaded)
@@ -68,8 +90,47 @@ class TrainConfig:
     def to_dict(self) -> dict:
         return asdict(self)
 
+    @property
+    def budget(self) -> dict:
+        return {"max_epochs": self.max_epochs, "max_steps": self.max_steps, "max_minutes": self.max_minutes}
+
     def save(self, path: Path) -> None:
         from granp.atomic import atomic_path
 
         with atomic_path(path) as tmp:
             tmp.write_text(yaml.safe_dump(self.to_dict(), sort_keys=False))
+
+
+def _matches(value, annotation: str):
+    """(ok, value) for one annotation such as "int", "float | None", "str | int"; unknown ones pass."""
+    for alt in (a.strip() for a in annotation.split("|")):
+        if alt == "None" and value is None:
+            return True, value
+        if alt == "bool" and isinstance(value, bool):
+            return True, value
+        if alt == "int" and isinstance(value, int) and not isinstance(value, bool):
+            return True, value
+        if alt == "float":
+            if isinstance(value, str):  # YAML 1.1 reads 5e-4 (no dot) as a string
+                try:
+                    value = float(value)
+                except ValueError:
+                    continue
+            if isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value):
+                return True, float(value)
+        if alt == "str" and isinstance(value, str):
+            return True, value
+        if alt not in ("None", "bool", "int", "float", "str"):
+            return True, value
+    return False, value
+
+
+def check_types(obj) -> None:
+    """Each field of a dataclass instance has a value of its annotated type (floats finite)."""
+    for f in fields(obj):
+        ok, value = _matches(getattr(obj, f.name), str(f.type))
+        if not ok:
+            kind = str(f.type).replace("float", "finite number").replace("None", "null")
+            raise GranpError(f"option '{f.name}': expected {kind}, got {getattr(obj, f.name)!r}")
+        object.__setattr__(obj, f.name, value)
+

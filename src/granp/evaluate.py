@@ -19,7 +19,9 @@ from granp.runs import load_checkpoint
 
 
 def evaluate(model: str, data: str | Path, split: str = "test", ckpt: str | Path | None = None,
-             batch_size: int = 512, seed: int = 0) -> dict:  # fmt: skip
+             batch_size: int = 512, seed: int = 0, ablate: str | None = None) -> dict:  # fmt: skip
+    """Metrics of `model` on `split`; `ablate` (GRANP: deterministic, latent or context) knocks out one
+    part of the neural process (see GRANP.set_ablation)."""
     if model != "cv":
         model_class(model)  # fails clearly on an unknown name
     prepared = PreparedData(data)
@@ -43,6 +45,11 @@ def evaluate(model: str, data: str | Path, split: str = "test", ckpt: str | Path
         module = load_checkpoint(ckpt, model)
         check_protocol(prepared.protocol, Protocol(**module.hparams.protocol), Path(data) / "summary.json")
         net = module.model
+        if ablate is not None:
+            if not hasattr(net, "set_ablation"):
+                raise GranpError(f"--ablate: a {model} model has no neural process to ablate")
+            net.set_ablation(ablate, ds, prepared.split("train"), batch_size, seed)
+        loader = net.make_loader(ds, batch_size, training=False)
         # A model may add its own figures (GRANP: the z-sampled NLL) through an accumulator.
         extras = net.evaluation_extras(prepared.protocol, seed) if hasattr(net, "evaluation_extras") else None
         elapsed = 0.0
@@ -58,6 +65,7 @@ def evaluate(model: str, data: str | Path, split: str = "test", ckpt: str | Path
         extra["checkpoint"] = str(ckpt)
     result = {"model": model, "split": split, "n_samples": len(ds), "horizons_s": HORIZONS_S, **metrics.compute(), **extra}
     result["inference_ms_per_1000"] = round(1000 * elapsed / len(ds) * 1000, 2)
+    result["data_sha256"], result["seed"] = prepared.sha256, seed  # what a reuse of this result is checked against
     return result
 
 

@@ -17,8 +17,11 @@ from __future__ import annotations
 
 import json
 import pickle
+import re
 import zipfile
 from pathlib import Path
+
+from lightning.pytorch.callbacks import Callback
 
 from granp.errors import GranpError
 
@@ -37,11 +40,15 @@ def read_checkpoint(path: str | Path) -> dict:
     path = Path(path)
     if not path.is_file():
         raise GranpError(f"{path}: checkpoint not found")
+    if not zipfile.is_zipfile(path):
+        raise GranpError(f"{path}: not a granp checkpoint (not a PyTorch checkpoint archive)")
     try:
         ckpt = torch.load(path, map_location="cpu", weights_only=True)
     except pickle.UnpicklingError as exc:
-        what = " ".join(str(exc).split("Check the documentation")[0].split())[:160]
-        raise GranpError(f"{path}: refused: the checkpoint holds more than weights and plain data ({what})") from None
+        found = re.search(r"GLOBAL (\S+)", str(exc))
+        what = f"it needs {found.group(1)}" if found else " ".join(str(exc).split())[:120]
+        raise GranpError(f"{path}: refused: the checkpoint holds more than weights and plain data ({what}); "
+                         "granp loads weights only, so such a file cannot run code") from None
     except (RuntimeError, EOFError, OSError, ValueError, zipfile.BadZipFile) as exc:
         raise GranpError(f"{path}: not a granp checkpoint ({' '.join(str(exc).split())[:160]})") from None
     hp = ckpt.get("hyper_parameters") if isinstance(ckpt, dict) else None
@@ -85,3 +92,202 @@ def load_checkpoint(path: str | Path, model: str | None = None, needs: str | Non
         raise GranpError(f"{path}: does not fit a {kind} model ({' '.join(str(exc).split())[:160]})") from None
     module.eval()
     return module
+
+
+# -- run folders ------------------------------------------------------------------------------
+def resume_checkpoint(out: str | Path) -> Path | None:
+    """The run's resume point, if it has one."""
+    last = Path(out) / CHECKPOINTS / LAST
+    return last if last.exists() else None
+
+
+def run_info(out: str | Path) -> dict | None:
+    path = Path(out) / RUN_INFO
+    if not path.exists():
+        return None
+    try:
+        return json.loads(path.read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise GranpError(f"{path}: truncated or not JSON ({exc})") from None
+
+
+# Options that say how long to train or how often to save, not what is trained: a resumed run may change them.
+BUDGET_KEYS = ("max_epochs", "max_steps", "max_minutes", "checkpoint_every_n_steps")
+
+
+def check_resumable(out: Path, cfg, data_sha256: str) -> Path:
+    """The checkpoint to resume `out` from, after checking the run was started with `cfg` (budget aside) on this data."""
+    from granp.config import TrainConfig
+
+    last = resume_checkpoint(out)
+    if last is None:
+        raise GranpError(f"{out / CHECKPOINTS}: no checkpoint to resume from; start the run without --resume")
+    saved = TrainConfig.load(out / CONFIG_NAME)
+    ignore = {k: None for k in BUDGET_KEYS}
+    if {**saved.to_dict(), **ignore} != {**cfg.to_dict(), **ignore}:
+        diff = sorted(k for k, v in saved.to_dict().items() if k not in ignore and cfg.to_dict().get(k) != v)
+        raise GranpError(f"{out / CONFIG_NAME}: the run was started with other options ({', '.join(diff)}); "
+                         "resume with the same ones")  # fmt: skip
+    check_same_data(out, data_sha256)
+    read_checkpoint(last)  # refuses an unsafe or damaged checkpoint before Lightning opens it
+    return last
+
+
+def check_same_data(out: Path, data_sha256: str) -> None:
+    info = run_info(out) or {}
+    if info.get("data_sha256") != data_sha256:
+        raise GranpError(f"{out}: was trained on other data (data hash {str(info.get('data_sha256'))[:16]}, "
+                         f"now {data_sha256[:16]}); use the same --data or another --out")  # fmt: skip
+
+
+def check_new_run(out: Path) -> None:
+    """A fresh start refuses a folder that holds a run with something to continue."""
+    if resume_checkpoint(out) is not None:
+        raise GranpError(f"{out}: already holds a run; use --resume to continue it or choose another --out")
+
+
+def write_run(out: Path, cfg, data: str | Path, data_sha256: str) -> None:
+    """config.yaml and run.json: written once every check has passed, just before training starts."""
+    from granp import __version__
+    from granp.atomic import atomic_path
+
+    out.mkdir(parents=True, exist_ok=True)
+    cfg.save(out / CONFIG_NAME)
+    info = {"data": str(Path(data).resolve()), "data_sha256": data_sha256, "granp_version": __version__, "finished": False}
+    with atomic_path(out / RUN_INFO) as tmp:
+        tmp.write_text(json.dumps(info, indent=2) + "\n")
+
+
+def mark_finished(out: Path) -> None:
+    from granp.atomic import atomic_path
+
+    info = {**(run_info(out) or {}), "finished": True}
+    with atomic_path(out / RUN_INFO) as tmp:
+        tmp.write_text(json.dumps(info, indent=2) + "\n")
+
+
+def finished_checkpoint(run: Path, cfg, data_sha256: str) -> Path | None:
+    """The best checkpoint of a run that finished with exactly `cfg` (budget included) on this data.
+
+    None if `run` holds no finished run; a finished run with other options or data is refused.
+    """
+    from granp.config import TrainConfig
+
+    info = run_info(run)
+    if not info or not info.get("finished"):
+        return None
+    saved = TrainConfig.load(run / CONFIG_NAME)
+    if saved.to_dict() != cfg.to_dict():
+        diff = sorted(k for k, v in saved.to_dict().items() if cfg.to_dict().get(k) != v)
+        raise GranpError(f"{run}: holds a finished run with other options ({', '.join(diff)}); "
+                         "choose another --out or remove it")  # fmt: skip
+    check_same_data(run, data_sha256)
+    for name in (BEST, LAST):
+        if (run / CHECKPOINTS / name).exists():
+            return run / CHECKPOINTS / name
+    raise GranpError(f"{run / CHECKPOINTS}: the finished run's checkpoints are missing; remove {run} to train again")
+
+
+# -- exact resume -----------------------------------------------------------------------------
+class TrainingInterrupted(Exception):
+    """Ctrl-C during training, after the resume point was saved."""
+
+
+def step_seed(seed: int, step: int, stage: int = 0) -> int:
+    import numpy as np
+
+    return int(np.random.SeedSequence([seed, step, stage]).generate_state(1)[0])
+
+
+class StepSeeds(Callback):
+    """Reseeds every random number generator before each training step (and each validation)
+    from (seed, step): the noise of a step does not depend on what ran before it in this
+    process, so a resumed run draws what an uninterrupted one draws."""
+
+    def __init__(self, seed: int):
+        self.seed = seed
+
+    @staticmethod
+    def _seed(value: int) -> None:
+        import random
+
+        import numpy as np
+        import torch
+
+        random.seed(value)
+        np.random.seed(value)
+        torch.manual_seed(value)
+
+    def on_train_batch_start(self, trainer, pl_module, batch, batch_idx):
+        self._seed(step_seed(self.seed, trainer.global_step))
+
+    def on_validation_epoch_start(self, trainer, pl_module):
+        self._seed(step_seed(self.seed, trainer.global_step, 1))
+
+
+class ResumePoints(Callback):
+    """Saves checkpoints/last.ckpt every `every_n_steps` steps and at the end of each epoch.
+
+    Ctrl-C sets a flag: the step in progress finishes, last.ckpt is saved at that
+    consistent point and TrainingInterrupted ends the run (a second Ctrl-C stops at once).
+    """
+
+    def __init__(self, ckpt_dir: Path, every_n_steps: int):
+        self.path, self.every = Path(ckpt_dir) / LAST, every_n_steps
+        self._stop = False
+        self._previous_handler = None
+
+    def _save(self, trainer) -> None:
+        trainer.save_checkpoint(self.path)
+
+    def on_train_start(self, trainer, pl_module):
+        import signal
+        import threading
+
+        if threading.current_thread() is threading.main_thread():
+            def on_sigint(signum, frame):
+                if self._stop:
+                    raise KeyboardInterrupt
+                self._stop = True
+
+            self._previous_handler = signal.signal(signal.SIGINT, on_sigint)
+
+    def _restore_handler(self) -> None:
+        import signal
+
+        if self._previous_handler is not None:
+            signal.signal(signal.SIGINT, self._previous_handler)
+            self._previous_handler = None
+
+    def on_train_batch_end(self, trainer, pl_module, outputs, batch, batch_idx):
+        if self._stop:
+            self._save(trainer)
+            raise TrainingInterrupted
+        if trainer.global_step % self.every == 0:
+            self._save(trainer)
+
+    def on_train_epoch_end(self, trainer, pl_module):
+        self._save(trainer)
+
+    def on_train_end(self, trainer, pl_module):
+        self._restore_handler()
+
+    def on_exception(self, trainer, pl_module, exception):
+        self._restore_handler()
+
+
+def atomic_checkpoint_io():
+    """Lightning's checkpoint writer, writing to a temporary sibling and renaming: a kill at any
+    moment leaves the previous checkpoint or the new one, never a truncated file."""
+    import torch
+    from lightning.pytorch.plugins.io import TorchCheckpointIO
+
+    from granp.atomic import atomic_path
+
+    class AtomicCheckpointIO(TorchCheckpointIO):
+        def save_checkpoint(self, checkpoint, path, storage_options=None):
+            Path(path).parent.mkdir(parents=True, exist_ok=True)
+            with atomic_path(path) as tmp:
+                torch.save(checkpoint, tmp)
+
+    return AtomicCheckpointIO()

@@ -20,10 +20,13 @@ def run_name(hidden: int, heads: int) -> str:
 def run_sweep(data: str | Path, hidden: list[int], heads: list[int], out: str | Path, max_minutes_per_run: float,
               seed: int = 0, log=print) -> dict:  # fmt: skip
     """Train and evaluate every combination with the same budget and seed; finished runs are kept."""
+    from granp.datasets.prepared import PreparedData
     from granp.evaluate import evaluate, write_json
-    from granp.training.train import resume_checkpoint, train
+    from granp.runs import finished_checkpoint, resume_checkpoint
+    from granp.training.train import train
 
     out = Path(out)
+    data_sha256 = PreparedData(data).sha256
     runs = []
     for h in hidden:
         for k in heads:
@@ -31,15 +34,19 @@ def run_sweep(data: str | Path, hidden: list[int], heads: list[int], out: str | 
                 raise GranpError(f"hidden size {h} is not divisible by {k} heads (the cross-attention needs it)")
             run = out / "runs" / run_name(h, k)
             result_path = run / "eval_test.json"
-            if not result_path.exists():
-                cfg = TrainConfig(max_minutes=max_minutes_per_run, seed=seed, options={"hidden": h, "heads": k})
+            cfg = TrainConfig(max_minutes=max_minutes_per_run, seed=seed, options={"hidden": h, "heads": k})
+            # A finished run is reused only with the same options, budget, seed and data (else refused).
+            best = finished_checkpoint(run, cfg, data_sha256)
+            if best is None:
                 resume = resume_checkpoint(run) is not None
                 log(f"{run_name(h, k)}: {'resuming' if resume else 'training'} ({max_minutes_per_run:g} min budget)")
                 best = train(data, run, cfg, resume=resume, progress=False)
-                write_json(evaluate("granp", data, "test", best, seed=seed), result_path)
-            else:
+            r = json.loads(result_path.read_text()) if result_path.exists() else {}
+            if r.get("data_sha256") == data_sha256 and r.get("checkpoint") == str(best) and r.get("seed") == seed:
                 log(f"{run_name(h, k)}: done before, kept")
-            r = json.loads(result_path.read_text())
+            else:
+                r = evaluate("granp", data, "test", best, seed=seed)
+                write_json(r, result_path)
             runs.append({"hidden": h, "heads": k, "rmse_m": r["rmse_m"], "nll_nats_m": r["nll_nats_m"],
                          "coverage95": r["coverage95"], "n_samples": r["n_samples"]})  # fmt: skip
     sweep = {"data": str(Path(data).resolve()), "max_minutes_per_run": max_minutes_per_run, "seed": seed,

@@ -181,8 +181,11 @@ class SampleSet(torch.utils.data.Dataset):
         slot = np.arange(n)
         has = slot[None, :] < count[:, None]  # [B, N]
         flat = np.where(has, start[:, None] + slot[None, :], 0)
-        nrow = np.where(has, s["nbr_row"][flat], rows[:, None])
-        cell = np.where(has[..., None], s["nbr_cell"][flat], 0).astype(np.int64)
+        # A set without a single neighbour (lone vehicles) still needs a slot to index.
+        nbr_row = s["nbr_row"] if len(s["nbr_row"]) else np.zeros(1, np.int32)
+        nbr_cell = s["nbr_cell"] if len(s["nbr_cell"]) else np.zeros((1, 2), np.int8)
+        nrow = np.where(has, nbr_row[flat], rows[:, None])
+        cell = np.where(has[..., None], nbr_cell[flat], 0).astype(np.int64)
 
         # Neighbour histories; a short one is padded with its first state (as PiP pads).
         steps = np.arange(-(proto.hist_steps - 1), 1)
@@ -287,9 +290,69 @@ def _identity(batch):
 
 def make_loader(split: PreparedSplit, batch_size: int, shuffle: bool, seed: int = 0, num_workers: int = 0,
                 drop_last: bool = False):  # fmt: skip
-    g = torch.Generator().manual_seed(seed)
-    base = torch.utils.data.RandomSampler(split, generator=g) if shuffle else torch.utils.data.SequentialSampler(split)
-    sampler = torch.utils.data.BatchSampler(base, batch_size=batch_size, drop_last=drop_last)
+    """Shuffled batches (a ResumableLoader over EpochShuffle) or batches in order."""
+    if shuffle:
+        return ResumableLoader(split, EpochShuffle(len(split), batch_size, seed, drop_last), num_workers)
+    sampler = torch.utils.data.BatchSampler(torch.utils.data.SequentialSampler(split), batch_size, drop_last)
     return torch.utils.data.DataLoader(
         split, sampler=sampler, batch_size=None, collate_fn=_identity, num_workers=num_workers
     )
+
+
+class EpochShuffle:
+    """Batch order of one epoch: a permutation that is a function of (seed, epoch) alone."""
+
+    def __init__(self, n: int, batch_size: int, seed: int, drop_last: bool):
+        self.n, self.batch_size, self.seed, self.drop_last = n, batch_size, seed, drop_last
+
+    def __len__(self) -> int:
+        return self.n // self.batch_size if self.drop_last else -(-self.n // self.batch_size)
+
+    def batches(self, epoch: int) -> list[np.ndarray]:
+        perm = np.random.default_rng([self.seed, epoch]).permutation(self.n)
+        return [perm[i * self.batch_size : (i + 1) * self.batch_size] for i in range(len(self))]
+
+
+class _EpochSampler(torch.utils.data.Sampler):
+    """Serves `order.batches(epoch)` from batch `skip` on; Lightning sets the epoch (set_epoch)."""
+
+    def __init__(self, order):
+        self.order, self.epoch, self.skip = order, 0, 0
+
+    def set_epoch(self, epoch: int) -> None:
+        if epoch != self.epoch:
+            self.epoch, self.skip = epoch, 0
+
+    def __len__(self) -> int:
+        return len(self.order)
+
+    def __iter__(self):
+        skip, self.skip = self.skip, 0
+        yield from self.order.batches(self.epoch)[skip:]
+
+
+class ResumableLoader(torch.utils.data.DataLoader):
+    """A training loader whose whole state is (epoch, batches served): Lightning stores it in
+    each checkpoint (state_dict) and a resumed run continues mid-epoch with the very batches
+    an uninterrupted run would have seen. `order` is any object with `__len__` and
+    `batches(epoch)` that depends on its seed and the epoch only."""
+
+    def __init__(self, dataset, order, num_workers: int = 0):
+        self.order_sampler = _EpochSampler(order)
+        self.served = 0
+        # Its own generator: creating an iterator then draws no number from the global RNG.
+        super().__init__(dataset, sampler=self.order_sampler, batch_size=None, collate_fn=_identity,
+                         num_workers=num_workers, generator=torch.Generator().manual_seed(0))  # fmt: skip
+
+    def __iter__(self):
+        self.served = self.order_sampler.skip
+        for batch in super().__iter__():
+            self.served += 1
+            yield batch
+
+    def state_dict(self) -> dict:
+        return {"epoch": self.order_sampler.epoch, "served": self.served}
+
+    def load_state_dict(self, state: dict) -> None:
+        self.order_sampler.epoch, self.order_sampler.skip = int(state["epoch"]), int(state["served"])
+        self.served = self.order_sampler.skip

@@ -30,4 +30,11 @@ def model_options(name: str, values: dict):
     unknown = sorted(set(values) - known)
     if unknown:
         raise GranpError(f"model '{name}' has no option '{unknown[0]}' (known: {', '.join(sorted(known))})")
-    return cls(**values)
+    from granp.config import check_types
+
+    try:
+        options = cls(**values)
+        check_types(options)
+    except (ValueError, TypeError, GranpError) as exc:  # types, or an option dataclass's own checks
+        raise GranpError(f"model '{name}': {exc}") from None
+    return options
