@@ -219,3 +219,29 @@ def test_round_trip_highd_and_ngsim_prepare_to_the_same_samples(simulated, tmp_p
         assert np.abs(a[name]["hist"][..., 2] - b[name]["hist"][..., 2]).max() < 0.05
     # Some samples change lanes: the lateral order of the renumbered lanes is what the labels see.
     assert any((a[s]["lat_label"] != 0).any() for s in a)
+
+
+def test_highd_reader_accepts_an_empty_carriageway_only_without_its_traffic(road, tmp_path):
+    rec = convert([road], tmp_path / "out")
+    assert rec.upper_markings == [] and len(rec.tracks_meta) == 4
+    meta = tmp_path / "out" / "01_tracksMeta.csv"
+    table = pd.read_csv(meta)
+    table.loc[1, "drivingDirection"] = 1
+    table.to_csv(meta, index=False)
+    with pytest.raises(GranpError, match="line 3, column 'drivingDirection': vehicle 2 drives in direction 1, but 01_recordingMeta.csv has no upperLaneMarkings"):
+        read_recording(tmp_path / "out", 1)
+
+
+def test_api_predicts_on_a_converted_recording(tiny_run, tmp_path, one_thread):
+    from granp.api import Predictor
+
+    # Two lone vehicles (no neighbour in the grid): 4 s at 50 ft/s, 30 ft apart laterally.
+    path = write_raw(tmp_path / "t.txt", vehicle(1, 1, 6.0, frames=40), vehicle(2, 2, 36.0, y0=600.0, frames=40))
+    convert([path], tmp_path / "out")
+    out = Predictor.load(tiny_run["out"] / "checkpoints" / "best.ckpt").predict_recording(tmp_path / "out", recording_id=1, frame=35)
+    assert sorted(out) == [1, 2]
+    mean, frames = out[1]["mean_xy"], out[1]["frames"]
+    assert mean.shape == (25, 2) and list(frames[[0, -1]]) == [37, 85]
+    # Centre at frame 35: front 100 + 50 * 3.4 ft minus half the 15 ft length; 0.2 s later about 10 ft further.
+    centre_35 = (100.0 + 50.0 * 3.4 - 7.5) * FT
+    assert abs(mean[0, 0] - (centre_35 + 10.0 * FT)) < 0.5 and abs(mean[0, 1] - 6.0 * FT) < 0.3
