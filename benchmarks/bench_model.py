@@ -1,12 +1,17 @@
 """GRANP speed on this CPU at the default size: training and inference throughput, latency.
 
-    python benchmarks/bench_model.py --data PREPARED [--hidden 64 --heads 4] [--profile]
+    python benchmarks/bench_model.py --data PREPARED [--context paper|scene] [--hidden 64 --heads 4] [--profile]
 
 Training: target samples per second through forward, ELBO and backward with Adam
-(batch 128 targets + 32 context pairs, as `granp train`). Inference: samples per
-second with the context encoded once (batch 512). Latency: one scene (one target
-vehicle with its neighbours), median over 200 calls. --profile prints where the
-time of a training step goes (torch.profiler, top operators).
+(batches as `granp train` serves them: paper context, 128 targets + 32 context
+pairs; scene context, about 128 targets in scenes of at most 16 targets, each scene
+with its own windows). Inference: test samples per second (batches of 512; paper:
+the stored context encoded once; scene: whole scenes, each scene's windows encoded
+once per batch, included in the time). Latency, one scene: paper, one target
+vehicle with its neighbours; scene, all test targets of one scene with its context
+(the median scene), median over 200 calls. Batches are gathered before timing; the
+time to gather them is printed apart. --profile prints where the time of a training
+step goes (torch.profiler, top operators).
 """
 
 from __future__ import annotations
@@ -29,10 +34,11 @@ def main() -> None:
     ap.add_argument("--heads", type=int, default=GranpOptions.heads)
     ap.add_argument("--steps", type=int, default=30)
     ap.add_argument("--profile", action="store_true")
+    ap.add_argument("--context", default="paper", choices=("paper", "scene"))
     args = ap.parse_args()
-    cfg = TrainConfig(options={"hidden": args.hidden, "heads": args.heads})
+    cfg = TrainConfig(options={"hidden": args.hidden, "heads": args.heads, "context": args.context})
     opts = GranpOptions(**cfg.options)
-    print(f"torch {torch.__version__}, {torch.get_num_threads()} threads, hidden {opts.hidden}, heads {opts.heads}")
+    print(f"torch {torch.__version__}, {torch.get_num_threads()} threads, hidden {opts.hidden}, heads {opts.heads}, context {opts.context}")
 
     data = PreparedData(args.data)
     train, test = data.split("train"), data.split("test")
@@ -40,9 +46,11 @@ def main() -> None:
     model.setup_training(train, seed=0)
     print(f"parameters: {sum(p.numel() for p in model.parameters())}")
     opt = torch.optim.Adam(model.parameters(), lr=cfg.lr)
-    rng = np.random.default_rng(0)
-    n = model.loader_batch_size(cfg.batch_size)
-    batches = [train[np.sort(rng.choice(len(train), n, replace=False))] for _ in range(args.steps + 3)]
+    loader = iter(model.make_loader(train, model.loader_batch_size(cfg.batch_size), training=True, seed=0))
+    t0 = time.perf_counter()
+    batches = [next(loader) for _ in range(args.steps + 3)]
+    n_targets = sum(len(b["fut"]) for b in batches[3:]) if opts.context == "scene" else args.steps * cfg.batch_size
+    print(f"gathering training batches: {1000 * (time.perf_counter() - t0) / len(batches):.1f} ms per batch")
 
     def step(batch):
         loss = model.training_loss(batch, 0)["loss"]
@@ -56,7 +64,7 @@ def main() -> None:
     for b in batches[3:]:
         step(b)
     dt = time.perf_counter() - t0
-    print(f"training: {args.steps * cfg.batch_size / dt:.0f} target samples/s ({1000 * dt / args.steps:.1f} ms per step)")
+    print(f"training: {n_targets / dt:.0f} target samples/s ({1000 * dt / args.steps:.1f} ms per step)")
 
     if args.profile:
         from torch.profiler import ProfilerActivity, profile
@@ -67,22 +75,39 @@ def main() -> None:
         print(prof.key_averages().table(sort_by="self_cpu_time_total", row_limit=15))
 
     model.eval()
-    idx = np.arange(min(len(test), 4096))
-    test_batches = [test[idx[i : i + 512]] for i in range(0, len(idx), 512)]
+    loader = model.make_loader(test, 512, training=False)
+    t0 = time.perf_counter()
+    test_batches = []
+    for b in loader:
+        test_batches.append(b)
+        if sum(len(t["fut"]) for t in test_batches) >= 4096:
+            break
+    n = sum(len(b["fut"]) for b in test_batches)
+    print(f"gathering test batches: {1000 * (time.perf_counter() - t0) / n * 512:.1f} ms per 512 samples")
     model.predict(test_batches[0])
     t0 = time.perf_counter()
     for b in test_batches:
         model.predict(b)
     dt = time.perf_counter() - t0
-    print(f"inference: {len(idx) / dt:.0f} samples/s (batch 512, context of {opts.eval_context_size} encoded once)")
+    what = "each batch's scene windows encoded once per scene" if opts.context == "scene" else f"context of {opts.eval_context_size} encoded once"
+    print(f"inference: {n / dt:.0f} samples/s (batch 512, {what})")
 
-    one = test[np.array([len(test) // 2])]
+    if opts.context == "scene":
+        sets = model.prediction_set(test)
+        b = test_batches[len(test_batches) // 2]
+        sizes = torch.bincount(b["scene"])
+        s = int(torch.argsort(sizes)[len(sizes) // 2])
+        one = sets[b["index"][b["scene"] == s].numpy()]
+        scene = f"{len(one['fut'])} targets, {int(one['ctx_mask'].sum())} context windows"
+    else:
+        one = test[np.array([len(test) // 2])]
+        scene = "one target with its neighbours"
     times = []
     for _ in range(200):
         t0 = time.perf_counter()
         model.predict(one)
         times.append(time.perf_counter() - t0)
-    print(f"latency, one scene: {1000 * np.median(times):.2f} ms median, {1000 * np.percentile(times, 95):.2f} ms p95")
+    print(f"latency, one scene ({scene}): {1000 * np.median(times):.2f} ms median, {1000 * np.percentile(times, 95):.2f} ms p95")
 
 
 if __name__ == "__main__":

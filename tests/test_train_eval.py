@@ -50,6 +50,7 @@ def test_evaluate_json(run, tmp_path, capsys):
     assert "RMSE (m)" in text and "NLL (nats, m)" in text and "5s" in text
     r = json.loads(out.read_text())
     assert r["model"] == "granp" and r["split"] == "test" and r["horizons_s"] == [1, 2, 3, 4, 5]
+    assert r["context"] == "paper" and r["ablation"] is None
     for key in ("rmse_m", "nll_nats_m", "nll_nats_ft", "coverage95", "nll_zsamples_nats_m"):
         assert len(r[key]) == 5
     assert r["n_samples"] == len(PreparedData(run["data"]).split("test"))
@@ -93,12 +94,20 @@ def test_no_validation_or_test_future_reaches_a_context_set(run):
     train = data.split("train")
     idx = context["index"].numpy()
     torch.testing.assert_close(context["fut"], train[idx]["fut"])
-    # Training contexts: the training loader only ever serves the training split.
+    # Training contexts: the training loader only ever serves the training split, and a batch's context
+    # pairs never hold a target's own vehicle (so never its future). Scene context: tests/test_scene_context.py.
     from granp.datasets.datamodule import PreparedDataModule
 
+    model = load_checkpoint(run["out"] / "checkpoints" / "best.ckpt").model
     dm = PreparedDataModule(run["data"], batch_size=64)
     dm.setup()
-    assert dm.train_dataloader().dataset.name == "train"
+    dm.model = model
+    loader = dm.train_dataloader()
+    assert loader.dataset.name == "train"
+    for batch in loader:
+        context, target = model.split_training_batch(batch)
+        ctx = set(zip(context["recording"].tolist(), context["vehicle"].tolist()))
+        assert ctx <= agents["train"] and not ctx & set(zip(target["recording"].tolist(), target["vehicle"].tolist()))
 
 
 def test_api_recording_matches_prepared_samples(run, tiny_prepared):

@@ -6,8 +6,10 @@
     out[42]["mean_xy"]   # [25, 2] centre (x, y) in the recording's own metres, at frames out[42]["frames"]
     out[42]["cov_xy"]    # [25, 2, 2]
 
-Predictions use the checkpoint's own context set (training-split pairs stored at
-training time), so no prepared data is needed to predict.
+Predictions use the checkpoint's own context set (`context: paper`, training-split
+pairs stored at training time) or each scene's causal context, built from the
+recording's (or prepared split's) observed past before the frame (`context: scene`);
+no prepared data is needed to predict a recording.
 """
 
 from __future__ import annotations
@@ -43,7 +45,7 @@ class Predictor:
 
     def predict_prepared(self, data: str | Path, split: str = "test", indices=None, batch_size: int = 1024) -> dict:
         """Predictions for prepared samples, with their ids (recording, vehicle, frame)."""
-        ds = PreparedData(data, expect_protocol=self.protocol).split(split)
+        ds = self.module.model.prediction_set(PreparedData(data, expect_protocol=self.protocol).split(split))
         indices = np.arange(len(ds)) if indices is None else np.asarray(indices)
         means, covs, ids = [], [], []
         for start in range(0, len(indices), batch_size):
@@ -82,7 +84,8 @@ class Predictor:
             "nbr_row": nbr_row,
             "nbr_cell": nbr_cell,
         }
-        ds = SampleSet(f, samples, proto, "recording", has_future=False)
+        # With scene context, the model builds each scene's context from the recording's past before `frame`.
+        ds = self.module.model.prediction_set(SampleSet(f, samples, proto, "recording", has_future=False))
         mean, cov = self.predict(ds[np.arange(len(rows))])
         sign = np.where(f["direction"][rows] == 2, 1.0, -1.0)[:, None]
         steps = np.arange(1, proto.fut_steps + 1) * rec.frame_rate / proto.rate_hz

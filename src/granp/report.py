@@ -115,7 +115,7 @@ def write_report(run: str | Path, benchmark: str | Path | None = None, sweep: st
 
     ckpt = run / "checkpoints" / "best.ckpt"
     model = load_checkpoint(ckpt).model
-    split = PreparedData(info["data"]).split("test")
+    split = model.prediction_set(PreparedData(info["data"]).split("test"))  # scene context: batches carry it
     figs = run / "figures"
     name = f"{model.__class__.__name__} ({ckpt.name})"
     title = f"granp report: {run.name}"

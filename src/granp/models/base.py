@@ -8,6 +8,8 @@ A model is an nn.Module with:
 - `setup_training(train_split, seed)`: anything fitted on the training split before
   training (called once, never for a loaded checkpoint);
 - `training_loss(batch, epoch) -> dict` with "loss" and further values to log;
+- `make_loader(split, batch_size, training, ...)` and `prediction_set(split)`: how
+  batches are served (GRANP with scene context adds each scene's context to them);
 - `predict(batch)`: a prediction with `.mean` [B, T, 2] (metres, travel frame),
   `.nll(y)` and `.inside(y)` (see granp.metrics.trajectory).
 
@@ -29,6 +31,17 @@ class TrajectoryModel(nn.Module):
 
     def setup_training(self, train_split, seed: int) -> None:
         pass
+
+    def make_loader(self, split, batch_size: int, training: bool, seed: int = 0, num_workers: int = 0,
+                    drop_last: bool = False):  # fmt: skip
+        """Batches of `split`: shuffled with `seed` for training, in order otherwise."""
+        from granp.datasets.prepared import make_loader
+
+        return make_loader(split, batch_size, training, seed, num_workers, drop_last)
+
+    def prediction_set(self, split):
+        """A set whose `[indices]` are batches `predict` accepts."""
+        return split
 
     def training_loss(self, batch: dict, epoch: int) -> dict:
         raise NotImplementedError

@@ -1,4 +1,13 @@
-"""GRANP: the recurrent graph embedding, deterministic and latent paths, Gaussian decoder."""
+"""GRANP: the recurrent graph embedding, deterministic and latent paths, Gaussian decoder.
+
+Two readings of the context set (option `context`):
+
+- `paper`: pairs of training vehicles drawn at random (at training from the batch,
+  at evaluation a fixed set stored in the checkpoint), as the paper reads it;
+- `scene`: the causal context of each target's own scene (granp.datasets.scenes,
+  granp.models.scene_context): windows of the vehicles around it over the last
+  seconds, with their observed errors against constant velocity; one z per scene.
+"""
 
 from __future__ import annotations
 
@@ -8,6 +17,7 @@ from dataclasses import dataclass
 import torch
 
 from granp.distributions import BivariateGaussian
+from granp.errors import GranpError
 from granp.losses.elbo import elbo_loss
 from granp.models.base import TrajectoryModel
 from granp.models.cv import cv_extrapolation, residual_cov
@@ -15,6 +25,11 @@ from granp.models.decoder import GaussianDecoder
 from granp.models.deterministic_path import DeterministicPath
 from granp.models.embedding import RecurrentGraphEmbedding
 from granp.models.latent_path import LatentPath
+from granp.models.scene_context import SceneAttention, SceneLatent, WindowEncoder, offset_features
+
+CONTEXTS = ("paper", "scene")
+ABLATIONS = ("deterministic", "latent", "context")
+ABLATION_SHIFT_S = 60.0  # the context ablation takes each scene's context from this far away in time
 
 
 @dataclass
@@ -28,6 +43,17 @@ class ContextRepresentation:
 
 
 @dataclass
+class SceneRepresentation:
+    """The encoded windows of a batch's scenes, reused for every target of a scene."""
+
+    e: torch.Tensor  # [S, M, hidden]
+    valid: torch.Tensor  # [S, M]
+    point: torch.Tensor  # [S, M, 3] lon, lat, k of each window's reference point
+    vehicle: torch.Tensor  # [S, M]
+    prior: torch.distributions.Normal  # q(z | C) per scene: [S, hidden]
+
+
+@dataclass
 class GranpOptions:
     hidden: int = 64  # paper: 64
     heads: int = 4  # paper's sensitivity grid: 2, 4, 8
@@ -38,6 +64,12 @@ class GranpOptions:
     eval_context_size: int = 256  # fixed context set from the training split for validation and evaluation
     z_samples: int = 8  # z samples for the sample-averaged NLL at evaluation
     kl_weight: float = 1.0
+    context: str = "paper"  # paper | scene (see the module docstring)
+    scene_window_s: float = 10.0  # scene: reference steps of the windows reach this far back from t
+    scene_ref_every_s: float = 2.0  # scene: spacing of the reference steps
+    scene_range_m: float = 300.0  # scene: a target attends to windows within this longitudinal distance
+    scene_max_pairs: int = 256  # scene: windows per scene at most
+    scene_targets: int = 16  # scene: targets per scene in a training batch at most
 
 
 class GRANP(TrajectoryModel):
@@ -46,9 +78,12 @@ class GRANP(TrajectoryModel):
     def __init__(self, options: GranpOptions, stats: dict, protocol):
         super().__init__()
         o = self.options = options
+        if o.context not in CONTEXTS:
+            raise GranpError(f"option context: '{o.context}' is not one of {', '.join(CONTEXTS)}")
         hidden, heads = o.hidden, o.heads
         hist_steps, fut_steps = protocol.hist_steps, protocol.fut_steps
         self.fut_steps, self.dt, self.cv_prior = fut_steps, 1.0 / protocol.rate_hz, o.cv_prior
+        self.rate_hz = protocol.rate_hz
         self.register_buffer("hist_mean", torch.tensor(stats["hist_mean"], dtype=torch.float32))
         self.register_buffer("hist_std", torch.tensor(stats["hist_std"], dtype=torch.float32))
         self.register_buffer("fut_mean", torch.tensor(stats["fut_mean"], dtype=torch.float32))
@@ -56,31 +91,90 @@ class GRANP(TrajectoryModel):
         # RMS of the constant-velocity residual per future step and axis (training split).
         self.register_buffer("residual_scale", torch.ones(fut_steps, 2))
         self.embedding = RecurrentGraphEmbedding(4, hidden, heads, hist_steps, fut_steps)
-        self.deterministic = DeterministicPath(hidden, 2, heads)
-        self.latent = LatentPath(hidden, 2, o.z_sigma_min)
+        if o.context == "paper":
+            self.deterministic = DeterministicPath(hidden, 2, heads)
+            self.latent = LatentPath(hidden, 2, o.z_sigma_min)
+        else:
+            self.window_encoder = WindowEncoder(hist_steps, fut_steps, hidden)
+            self.scene_attention = SceneAttention(hidden, heads)
+            self.scene_latent = SceneLatent(hidden, o.z_sigma_min)
         self.decoder = GaussianDecoder(hidden, o.sigma_floor)
+        # Set by set_ablation for `granp evaluate --ablate`: which part is replaced, and by what.
+        self.ablation: str | None = None
+        self.ablation_value: torch.Tensor | None = None
         # Training-split pairs only, drawn with the run's seed; travels in the checkpoint.
         self.eval_context: dict | None = None
         self._ctx_cache: ContextRepresentation | None = None
 
     # -- harness interface ----------------------------------------------------------------
+    @property
+    def scene(self) -> bool:
+        return self.options.context == "scene"
+
     def loader_batch_size(self, batch_size: int) -> int:
-        return batch_size + self.options.context_size
+        return batch_size if self.scene else batch_size + self.options.context_size
+
+    def scene_options(self):
+        from granp.datasets.scenes import SceneOptions
+
+        o = self.options
+        return SceneOptions(o.scene_window_s, o.scene_ref_every_s, o.scene_max_pairs)
+
+    def prediction_set(self, split):
+        """`split` as a set whose batches carry their context (scene: every vehicle's observed past)."""
+        if not self.scene:
+            return split
+        from granp.datasets.scenes import SceneIndex, SceneSet
+
+        shift = int(round(ABLATION_SHIFT_S * self.rate_hz)) if self.ablation == "context" else 0
+        return SceneSet(split, SceneIndex(split.frames, split.proto, self.scene_options()), shift)
+
+    def make_loader(self, split, batch_size: int, training: bool, seed: int = 0, num_workers: int = 0,
+                    drop_last: bool = False):  # fmt: skip
+        """Training: batches of scenes whose context holds training vehicles only; else whole scenes in order.
+        Scene batches vary in size (whole scene chunks), so drop_last is for paper context only."""
+        if not self.scene:
+            return super().make_loader(split, batch_size, training, seed, num_workers, drop_last)
+        from granp.datasets.prepared import ResumableLoader, _identity
+        from granp.datasets.scenes import SceneBatches, SceneIndex, SceneSet, split_vehicle_rows
+
+        if training:
+            index = SceneIndex(split.frames, split.proto, self.scene_options(), allowed=split_vehicle_rows(split))
+            ds = SceneSet(split, index)
+            return ResumableLoader(ds, SceneBatches(ds.keys, batch_size, self.options.scene_targets, seed), num_workers)
+        ds = self.prediction_set(split)
+        return torch.utils.data.DataLoader(ds, sampler=SceneBatches(ds.keys, batch_size), batch_size=None,
+                                           collate_fn=_identity, num_workers=num_workers)  # fmt: skip
 
     def setup_training(self, train_split, seed: int) -> None:
         from granp.datasets.prepared import ContextSampler
 
         scale = residual_cov(train_split, seed=seed).diagonal(dim1=-2, dim2=-1).sqrt().clamp_min(1e-3)
         self.residual_scale.copy_(scale)
-        self.set_context(ContextSampler(train_split, self.options.eval_context_size, seed).draw())
+        if not self.scene:
+            self.set_context(ContextSampler(train_split, self.options.eval_context_size, seed).draw())
 
     def training_loss(self, batch: dict, epoch: int) -> dict:
-        m = self.options.context_size
-        context = {k: v[:m] for k, v in batch.items()}
-        target = {k: v[m:] for k, v in batch.items()}
+        if self.scene:
+            return self.scene_training_loss(batch)
+        context, target = self.split_training_batch(batch)
         pred, posterior, prior = self.training_forward(context, target)
         out = elbo_loss(pred, target["fut"], posterior, prior, self.options.kl_weight)
         return {"loss": out["loss"], "nll_nats": out["nll"], "kl_nats": out["kl"]}
+
+    def split_training_batch(self, batch: dict) -> tuple[dict, dict]:
+        """Paper context: the batch's first `context_size` samples are the context, the rest the targets;
+        context pairs of a target's own vehicle are dropped, so no target's own future is in its context."""
+        m = self.options.context_size
+        ckey = batch["recording"][:m] * 2**32 + batch["vehicle"][:m]
+        keep = ~torch.isin(ckey, batch["recording"][m:] * 2**32 + batch["vehicle"][m:])
+        return {k: v[:m][keep] for k, v in batch.items()}, {k: v[m:] for k, v in batch.items()}
+
+    def scene_training_loss(self, batch: dict) -> dict:
+        pred, posterior, prior = self.scene_training_forward(batch)
+        out = elbo_loss(pred, batch["fut"], posterior, prior, self.options.kl_weight)
+        n_scenes = len(batch["scene_key"])
+        return {"loss": out["loss"], "nll_nats": out["nll"], "kl_nats": out["kl"] / n_scenes, "scenes": float(n_scenes)}
 
     def set_context(self, context: dict) -> None:
         self.eval_context = {k: v.detach().clone() for k, v in context.items()}
@@ -88,6 +182,9 @@ class GRANP(TrajectoryModel):
 
     def context(self) -> ContextRepresentation:
         """The stored context set, encoded once per set of weights (training invalidates it)."""
+        if self.scene:
+            raise GranpError("a scene-context GRANP predicts batches that carry their scene's context "
+                             "(from model.prediction_set or model.make_loader)")
         if self.eval_context is None:
             raise RuntimeError("GRANP has no context set: call setup_training or load a checkpoint")
         if self._ctx_cache is None or self.training:
@@ -131,9 +228,60 @@ class GRANP(TrajectoryModel):
         return ContextRepresentation(h, self.deterministic.encode(h, y), y, self.latent(h, y))
 
     def decode(self, batch: dict, h: torch.Tensor, ctx: ContextRepresentation, z: torch.Tensor) -> BivariateGaussian:
-        r = self.deterministic(h, ctx.h, ctx.r)
+        return self.decode_r(batch, h, self.deterministic(h, ctx.h, ctx.r), z)
+
+    def decode_r(self, batch: dict, h: torch.Tensor, r: torch.Tensor, z: torch.Tensor) -> BivariateGaussian:
+        if self.ablation == "deterministic":
+            r = self.ablation_value.expand_as(r)
+        if self.ablation == "latent":
+            z = self.ablation_value
         base, scale = self._base_scale(batch)
         return self.decoder(r, h, z, base, scale)
+
+    # -- scene context ----------------------------------------------------------------------
+    def _cv_residual(self, hist: torch.Tensor, fut: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+        """Normalised constant-velocity residuals, zero where unobserved: hist [..., 16, 4], fut [..., 25, 2]."""
+        lead = hist.shape[:-2]
+        base = cv_extrapolation(hist.reshape(-1, *hist.shape[-2:]), self.fut_steps, self.dt).view(*lead, self.fut_steps, 2)
+        return (fut - base) / self.residual_scale * mask[..., None].to(fut.dtype)
+
+    def _encode_windows(self, hist: torch.Tensor, fut: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+        return self.window_encoder((hist - self.hist_mean) / self.hist_std, self._cv_residual(hist, fut, mask), mask)
+
+    def encode_scene(self, batch: dict) -> SceneRepresentation:
+        e = self._encode_windows(batch["ctx_hist"], batch["ctx_fut"], batch["ctx_fut_mask"])
+        valid = batch["ctx_mask"]
+        return SceneRepresentation(e, valid, batch["ctx_point"], batch["ctx_vehicle"], self.scene_latent([(e, valid)]))
+
+    @staticmethod
+    def _by_scene(batch: dict, x: torch.Tensor) -> torch.Tensor:
+        """Per-target values [B, ...] laid out per scene [S, B_max, ...] (zeros where a scene has fewer targets)."""
+        s, b = len(batch["scene_key"]), int(batch["scene_slot"].max()) + 1
+        out = x.new_zeros((s, b, *x.shape[1:]))
+        out[batch["scene"], batch["scene_slot"]] = x
+        return out
+
+    def scene_r(self, batch: dict, h: torch.Tensor, rep: SceneRepresentation) -> torch.Tensor:
+        """r* [B, T, hidden]: each target attends over its scene's windows, placed relative to it."""
+        o, scene = self.options, batch["scene"]
+        d = rep.point[scene] - batch["point"][:, None]  # [B, M, 3]: d_lon, d_lat (m), d_k (steps)
+        d = torch.cat([d[..., :2], d[..., 2:] * self.dt], -1)
+        same = rep.vehicle[scene] == batch["vehicle"][:, None]
+        valid = rep.valid[scene] & (d[..., 0].abs() <= o.scene_range_m)
+        feats = offset_features(d, same, o.scene_range_m, o.scene_window_s)
+        r = self.scene_attention(h.mean(1), rep.e, scene, feats, valid)
+        return r[:, None].expand(-1, self.fut_steps, -1)
+
+    def scene_training_forward(self, batch: dict):
+        """Prediction with z ~ q(z | C u T) per scene, the posterior and the prior, for the ELBO."""
+        rep = self.encode_scene(batch)
+        h = self.embed(batch)
+        full = torch.ones(batch["fut"].shape[:2], dtype=torch.bool, device=h.device)
+        targets = self._by_scene(batch, self._encode_windows(batch["hist"], batch["fut"], full))
+        present = self._by_scene(batch, torch.ones(len(h), dtype=torch.bool, device=h.device))
+        posterior = self.scene_latent([(rep.e, rep.valid), (targets, present)])
+        z = posterior.rsample()[batch["scene"]]
+        return self.decode_r(batch, h, self.scene_r(batch, h, rep), z), posterior, rep.prior
 
     # -- use ------------------------------------------------------------------------------
     def training_forward(self, context: dict, target: dict):
@@ -153,18 +301,58 @@ class GRANP(TrajectoryModel):
 
     @torch.no_grad()
     def predict(self, batch: dict, ctx: ContextRepresentation | None = None) -> BivariateGaussian:
-        """The decoder's Gaussian with z at the mean of q(z | context) (the stored context by default)."""
-        ctx = ctx or self.context()
-        return self.decode(batch, self.embed(batch), ctx, ctx.prior.mean)
+        """The decoder's Gaussian with z at the mean of q(z | context) (the stored context by default;
+        with `context: scene`, the batch's own scene context)."""
+        return self.predict_samples(batch, 0)[0]
 
     @torch.no_grad()
     def predict_samples(self, batch: dict, n: int, generator=None, ctx: ContextRepresentation | None = None) -> list[BivariateGaussian]:
-        """One Gaussian per z drawn from q(z | context): together, an equal-weight mixture."""
-        ctx = ctx or self.context()
+        """One Gaussian per z drawn from q(z | context): together, an equal-weight mixture; n = 0: z at the mean."""
         h = self.embed(batch)
-        prior = ctx.prior
-        zs = prior.mean + prior.stddev * torch.randn((n, *prior.mean.shape), generator=generator)
-        return [self.decode(batch, h, ctx, z) for z in zs]
+        if self.scene:
+            rep = self.encode_scene(batch)
+            r, prior, scene = self.scene_r(batch, h, rep), rep.prior, batch["scene"]
+        else:
+            ctx = ctx or self.context()
+            r, prior, scene = self.deterministic(h, ctx.h, ctx.r), ctx.prior, None
+        zs = [prior.mean] if n == 0 else prior.mean + prior.stddev * torch.randn((n, *prior.mean.shape), generator=generator)
+        return [self.decode_r(batch, h, r, z if scene is None else z[scene]) for z in zs]
+
+    # -- ablations (granp evaluate --ablate) ------------------------------------------------
+    @torch.no_grad()
+    def set_ablation(self, kind: str | None, split, train_split, batch_size: int = 512, seed: int = 0) -> None:
+        """Replace r* or z by its average over the scenes of `split` (keeps what is common, drops what is
+        scene-specific), or take each scene's context from another scene; None undoes it.
+
+        Paper context (one stored set): scenes are context sets drawn from the training split
+        for the latent ablation, and another draw replaces the stored set for the context one.
+        """
+        from granp.datasets.prepared import ContextSampler
+
+        if kind not in (None, *ABLATIONS):
+            raise GranpError(f"--ablate: '{kind}' is not one of {', '.join(ABLATIONS)}")
+        if self.ablation == "context" and not self.scene:
+            self.set_context(self._stored_context)
+        self.ablation, self.ablation_value = None, None
+        if kind == "context":
+            if not self.scene:
+                self._stored_context = self.eval_context
+                self.set_context(ContextSampler(train_split, self.options.eval_context_size, seed + 10_000).draw())
+        elif kind == "latent" and not self.scene:
+            draws = [ContextSampler(train_split, self.options.eval_context_size, seed + 10_000 + i).draw() for i in range(16)]
+            self.ablation_value = torch.stack([self.encode_context(c).prior.mean for c in draws]).mean(0)
+        elif kind is not None:
+            total, count = 0.0, 0
+            for batch in self.make_loader(split, batch_size, training=False):
+                h = self.embed(batch)
+                if kind == "latent":
+                    z = self.encode_scene(batch).prior.mean  # whole scenes per batch: each scene once
+                    total, count = total + z.sum(0), count + len(z)
+                else:
+                    r = self.scene_r(batch, h, self.encode_scene(batch)) if self.scene else self.deterministic(h, self.context().h, self.context().r)
+                    total, count = total + r.sum(0), count + len(r)
+            self.ablation_value = total / count
+        self.ablation = kind
 
 
 class EqualMixture:
@@ -195,12 +383,20 @@ class ZSampleNLL:
         self.metrics.update(EqualMixture(parts), batch["fut"], batch)
 
     def compute(self) -> dict:
-        n = self.model.options.z_samples
+        o = self.model.options
+        if self.model.scene:
+            context = (f"each scene's causal context: windows of every vehicle of the recording and direction at "
+                       f"reference steps every {o.scene_ref_every_s:g} s over the last {o.scene_window_s:g} s, "
+                       f"no state after t, attended within +-{o.scene_range_m:g} m")  # fmt: skip
+        else:
+            context = f"{len(self.model.eval_context['hist'])} training-split pairs stored in the checkpoint"
         return {
             "nll_zsamples_nats_m": self.metrics.compute()["nll_nats_m"],
+            "context": o.context,
+            "ablation": self.model.ablation,
             "note": (
                 "rmse_m, nll_nats_m, coverage95: the decoder's Gaussian with z at the mean of q(z | context); "
-                f"nll_zsamples_nats_m: NLL of the equal-weight mixture over {n} z ~ q(z | context); "
-                f"context: {len(self.model.eval_context['hist'])} training-split pairs stored in the checkpoint"
+                f"nll_zsamples_nats_m: NLL of the equal-weight mixture over {o.z_samples} z ~ q(z | context); "
+                f"context: {context}"
             ),
         }
