@@ -20,7 +20,7 @@ $(STAMP): pyproject.toml constraints.txt
 
 # Simulate, prepare, train for a bounded time, evaluate GRANP and constant velocity, report.
 demo: install
-	$(GRANP) simulate --out $(DEMO)/highd --recordings 4 --minutes 8 --seed 0
+	$(GRANP) simulate --out $(DEMO)/highd --recordings 4 --minutes 8 --seed 0 --profile mixed
 	$(GRANP) inspect $(DEMO)/highd
 	$(GRANP) prepare --highd $(DEMO)/highd --out $(DEMO)/prepared --workers 2
 	test -f $(DEMO)/checkpoints/best.ckpt || $(GRANP) train --data $(DEMO)/prepared --out $(DEMO) --max-minutes $(DEMO_MINUTES) --seed 0

@@ -3,8 +3,9 @@
     python benchmarks/bench_simulate.py
 
 Prints the wall time and peak memory (this process and its children: SUMO and the
-worker) for one 15-minute recording, then the wall time of two 15-minute recordings
-with one worker and with two, to show `--recordings N` using both cores.
+worker) for one 15-minute free-flow recording, then the wall time of two 15-minute
+recordings with one worker and with two, to show `--recordings N` using both cores, and
+of one 15-minute congested recording (the slowest profile: most vehicles on the road).
 """
 
 from __future__ import annotations
@@ -18,9 +19,11 @@ import time
 from pathlib import Path
 
 
-def run(out: Path, recordings: int, workers: int) -> float:
+def run(out: Path, recordings: int, workers: int, profile: str = "freeflow") -> float:
     cmd = [sys.executable, "-m", "granp.cli", "simulate", "--out", str(out), "--recordings", str(recordings),
-           "--minutes", "15", "--seed", "0", "--flow", "3000", "--workers", str(workers), "--quiet"]  # fmt: skip
+           "--minutes", "15", "--seed", "0", "--workers", str(workers), "--quiet", "--profile", profile]  # fmt: skip
+    if profile == "freeflow":
+        cmd += ["--flow", "3000"]
     t0 = time.perf_counter()
     subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL)
     return time.perf_counter() - t0
@@ -37,6 +40,9 @@ def main() -> None:
         t1 = run(work / "two_serial", 2, 1)
         t2 = run(work / "two_parallel", 2, 2)
         print(f"two recordings: {t1:.1f} s with 1 worker, {t2:.1f} s with 2 workers (speed-up {t1 / t2:.2f}x)")
+        tc = run(work / "congested", 1, 1, "congested")
+        rows = sum(1 for _ in (work / "congested" / "01_tracks.csv").open()) - 1
+        print(f"one 15-minute congested recording: {tc:.1f} s, {rows} rows")
     finally:
         shutil.rmtree(work, ignore_errors=True)
 

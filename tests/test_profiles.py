@@ -21,10 +21,11 @@ SHORT = {"freeflow": 0.25, "mixed": 0.25, "congested": 0.5}  # recorded minutes 
 
 def test_mixed_cycle_repeats_and_warmup_knots_shift():
     mixed = PROFILES["mixed"]
-    knots = mixed.demand_knots(1200.0)
+    knots = mixed.demand_knots(4 * mixed.period_s)
     cycle = [k for k in mixed.knots if k[0] >= 0]
-    assert len(knots) == 3 * len(cycle)  # cycles start at 0, 600 and 1200 s of the recording
-    assert knots[len(cycle)] == (mixed.warmup_s + 600.0 + cycle[0][0], cycle[0][1])
+    assert len(knots) == 5 * len(cycle)  # cycles start at 0, 1, 2, 3 and 4 periods into the recording
+    assert knots[len(cycle)] == (mixed.warmup_s + mixed.period_s + cycle[0][0], cycle[0][1])
+    assert [t for t, _ in knots] == sorted(t for t, _ in knots)
     congested = PROFILES["congested"].demand_knots(900.0)
     assert congested[0][0] == 0.0  # the first knot at the start of the warm-up
     assert PROFILES["freeflow"].demand_knots(900.0) == ()

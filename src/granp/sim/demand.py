@@ -48,7 +48,7 @@ CAR_SPREADS = {
     "length": Spread(4.6, 0.4, 3.6, 5.6),
     "width": Spread(1.85, 0.08, 1.6, 2.05),
     "accel": Spread(1.8, 0.4, 1.0, 3.0),
-    "decel": Spread(2.8, 0.5, 1.8, 4.0),
+    "decel": Spread(2.0, 0.4, 1.2, 3.0),
     "tau": Spread(1.0, 0.25, 0.6, 1.8),
     "minGap": Spread(2.5, 0.5, 1.5, 4.0),
     "lcSpeedGain": Spread(0.6, 0.25, 0.1, 1.5),
@@ -81,11 +81,11 @@ TRUCK_SPREADS = {
     "treaction": Spread(0.5, 0.1, 0.3, 0.8),
 }
 # Desired speeds in km/h, drawn per vehicle. German lorries are limited to
-# 80 km/h by law but to about 90 km/h by their governors; in a busy right lane
-# they settle at 80-85 km/h behind the slowest of them. Cars on sections
-# without a speed limit spread widely.
+# 80 km/h by law but to about 90 km/h by their governors; drivers choose
+# anything between (and a loaded one a little less). Cars on sections without a
+# speed limit spread widely.
 CAR_DESIRED_SPEED = Spread(135.0, 18.0, 100.0, 200.0)
-TRUCK_DESIRED_SPEED = Spread(89.0, 2.0, 85.0, 93.0)
+TRUCK_DESIRED_SPEED = Spread(84.0, 4.0, 74.0, 92.0)
 
 CAR_FOLLOW_MODEL = "EIDM"
 VCLASS = {"Car": "passenger", "Truck": "truck"}

@@ -26,8 +26,10 @@ LOWER_EDGE = "lower"
 # drop, the second one has its median lane closed (as at roadworks) and the closed
 # lane's traffic merges into its right neighbour at a zipper node, taking turns with
 # it: the bottleneck where queues form and spill back into the window. (A plain lane
-# end, where vehicles must find a gap by themselves, jams to a standstill.)
-LANE_DROP_AFTER_WINDOW = 250.0
+# end, where vehicles must find a gap by themselves, jams to a standstill.) At 250 m
+# the lane changes out of the closed lane, which start a few hundred metres ahead
+# of it, showed in the window: 9 % of samples changed lanes instead of 6 %.
+LANE_DROP_AFTER_WINDOW = 500.0
 OUT_SUFFIX = "_out"
 
 

@@ -44,23 +44,24 @@ class Profile:
 PROFILES = {
     # Today's traffic, with the longitudinal realism: no bottleneck, constant demand.
     "freeflow": Profile("freeflow", lane_drop=False, flow_range=(1500.0, 3600.0), warmup_s=120.0),
-    # Free flow, then a demand surge every 10 minutes: the merge breaks down, the queue
-    # grows upstream through the window and dissolves once demand falls.
+    # Free flow with a one-minute demand surge every 5 minutes: the merge may break
+    # down, the queue grows upstream into the window and dissolves once demand falls
+    # (to half: a broken-down merge discharges less than it carried before).
     "mixed": Profile(
         "mixed",
         lane_drop=True,
-        flow_range=(2000.0, 2400.0),
+        flow_range=(2200.0, 2600.0),
         warmup_s=120.0,
-        knots=((0.0, 1.0), (60.0, 1.0), (120.0, 1.35), (360.0, 1.35), (420.0, 0.8), (600.0, 0.8)),
-        period_s=600.0,
+        knots=((0.0, 1.0), (30.0, 1.0), (60.0, 1.45), (120.0, 1.45), (150.0, 0.5), (300.0, 0.5)),
+        period_s=300.0,
     ),
     # A queue built during the warm-up, then demand near the merge's discharge rate.
     "congested": Profile(
         "congested",
         lane_drop=True,
-        flow_range=(2800.0, 3200.0),
+        flow_range=(2000.0, 2200.0),
         warmup_s=300.0,
-        knots=((-300.0, 1.3), (-100.0, 1.3), (-40.0, 1.0)),
+        knots=((-300.0, 1.5), (-120.0, 1.5), (-60.0, 1.0)),
     ),
 }
 DEFAULT_PROFILE = "mixed"
