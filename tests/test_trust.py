@@ -183,3 +183,176 @@ def test_prepare_refuses_non_finite_tracks_and_leaves_nothing(tiny_prepared, tmp
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1 and f"01_tracks.csv: line 11, column 'xVelocity': non-finite value '{value}'" in lines[0]
     assert not out.exists()
+
+
+# -- options ------------------------------------------------------------------------------------
+BAD_OPTIONS = [
+    (["--max-minutes", "nan"], None, "argument --max-minutes: must be a positive number, got nan"),
+    (["--seed", "-1"], None, "argument --seed: must be in 0 .. 2^32 - 1, got -1"),
+    ([], "lr: fast\n", "option 'lr': expected finite number, got 'fast'"),
+    ([], "max_minutes: .nan\n", "option 'max_minutes': expected finite number or null, got nan"),
+    ([], "seed: -1\n", "option 'seed': must be in 0 .. 2^32 - 1, got -1"),
+    ([], "options: {heads: 3}\n", "model 'granp' with heads=3: embed_dim must be divisible by num_heads"),
+    ([], "options: {cv_prior: maybe}\n", "model 'granp': option 'cv_prior': expected bool, got 'maybe'"),
+    ([], "lr: [1\n", "not valid YAML"),
+]
+
+
+@pytest.mark.parametrize("argv,config,message", BAD_OPTIONS, ids=[m.split(":")[0] for *_, m in BAD_OPTIONS])
+def test_bad_options_exit_2_on_one_line_and_leave_the_run_folder_as_it_was(tiny_prepared, tmp_path, capsys,
+                                                                           argv, config, message):  # fmt: skip
+    out = tmp_path / "run"
+    extra = []
+    if config is not None:
+        (tmp_path / "c.yaml").write_text(config)
+        extra = ["--config", str(tmp_path / "c.yaml")]
+    cmd = ["train", "--data", str(tiny_prepared), "--out", str(out), "--max-epochs", "1", "--quiet", *extra, *argv]
+    with pytest.raises(SystemExit) if config is None else _no_raise():
+        assert main(cmd) == 2
+    _one_line_error(capsys, message)
+    assert not out.exists()
+
+
+class _no_raise:
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        return False
+
+
+def test_a_failed_start_does_not_stick(tiny_run, tmp_path, capsys):
+    """A folder where a start failed (here: one holding only another file) takes a good start afterwards."""
+    out = tmp_path / "run"
+    out.mkdir()
+    (out / "notes.txt").write_text("mine")
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("options: {heads: 3}\n")
+    argv = ["train", "--data", str(tiny_run["data"]), "--out", str(out), "--max-steps", "2", "--quiet"]
+    assert main(argv + ["--config", str(bad)]) == 2
+    _one_line_error(capsys, "heads=3")
+    assert sorted(p.name for p in out.iterdir()) == ["notes.txt"]
+    assert main(argv + ["--resume", "--config", str(tiny_run["cfg"])]) == 2
+    _one_line_error(capsys, "no checkpoint to resume from; start the run without --resume")
+    assert main(argv + ["--config", str(tiny_run["cfg"])]) == 0
+
+
+def test_resume_and_reuse_refuse_other_data(tiny_run, other_prepared, tmp_path, capsys):
+    copy = tmp_path / "run"
+    shutil.copytree(tiny_run["out"], copy)
+    argv = ["train", "--out", str(copy), "--config", str(tiny_run["cfg"]), "--max-epochs", "2", "--resume", "--quiet"]
+    assert main(argv + ["--data", str(other_prepared)]) == 2
+    _one_line_error(capsys, "was trained on other data")
+    from granp.config import TrainConfig
+    from granp.datasets.prepared import PreparedData
+    from granp.errors import GranpError
+    from granp.runs import finished_checkpoint
+
+    cfg = TrainConfig.load(tiny_run["cfg"], max_epochs=1)
+    assert finished_checkpoint(copy, cfg, PreparedData(tiny_run["data"]).sha256) == copy / "checkpoints" / "best.ckpt"
+    with pytest.raises(GranpError, match="trained on other data"):
+        finished_checkpoint(copy, cfg, PreparedData(other_prepared).sha256)
+    with pytest.raises(GranpError, match=r"other options \(max_epochs\)"):
+        finished_checkpoint(copy, TrainConfig.load(tiny_run["cfg"], max_epochs=3), PreparedData(tiny_run["data"]).sha256)
+
+
+def test_report_without_its_benchmark_json_is_one_line(tiny_run, tmp_path, capsys):
+    run = tmp_path / "run"
+    shutil.copytree(tiny_run["out"], run)
+    assert main(["evaluate", "--model", "cv", "--data", str(tiny_run["data"]), "--json", str(run / "eval_cv.json")]) == 0
+    capsys.readouterr()
+    assert main(["report", "--run", str(run), "--benchmark", str(tmp_path / "nothing")]) == 2
+    _one_line_error(capsys, "benchmark.json: not found")
+    assert not (run / "figures").exists() and not (run / "report.md").exists()
+
+
+# -- exact resume -------------------------------------------------------------------------------
+def _state(path):
+    import torch
+
+    return torch.load(path, weights_only=True)["state_dict"]
+
+
+def _assert_same_weights(a, b):
+    import torch
+
+    sa, sb = _state(a), _state(b)
+    assert sa.keys() == sb.keys()
+    for k, v in sa.items():
+        if torch.is_tensor(v):
+            assert torch.equal(v, sb[k]), k
+
+
+# Bit-identical floats need the same thread count in every run compared, so each runs as
+# a subprocess with one thread.
+def _env():
+    import os
+
+    return {**os.environ, "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+
+
+def _train_cmd(tiny_run, out, epochs, *extra):
+    return [sys.executable, "-m", "granp.cli", "train", "--data", str(tiny_run["data"]), "--out", str(out),
+            "--config", str(tiny_run["cfg"]), "--max-epochs", str(epochs), "--quiet", *extra]  # fmt: skip
+
+
+def _run(cmd):
+    proc = subprocess.run(cmd, capture_output=True, text=True, env=_env())
+    assert proc.returncode == 0, proc.stderr
+    return proc
+
+
+def _start_and_wait_for_a_checkpoint(cmd, out):
+    import time
+
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=_env())
+    deadline = time.monotonic() + 300
+    while not (out / "checkpoints" / "last.ckpt").exists():
+        assert proc.poll() is None, proc.communicate()
+        assert time.monotonic() < deadline
+        time.sleep(0.02)
+    return proc
+
+
+@pytest.fixture(scope="module")
+def two_epochs(tiny_run, tmp_path_factory):
+    """The uninterrupted reference: two epochs straight."""
+    out = tmp_path_factory.mktemp("straight") / "run"
+    _run(_train_cmd(tiny_run, out, 2))
+    return out
+
+
+def _step(path) -> int:
+    import torch
+
+    return torch.load(path, weights_only=True)["global_step"]
+
+
+def test_kill_9_then_resume_and_extend_gives_the_uninterrupted_weights(tiny_run, two_epochs, tmp_path):
+    out = tmp_path / "run"
+    proc = _start_and_wait_for_a_checkpoint(_train_cmd(tiny_run, out, 1, "--checkpoint-every", "7"), out)
+    proc.kill()  # SIGKILL: no handler, no cleanup
+    proc.wait()
+    per_epoch = _step(two_epochs / "checkpoints" / "last.ckpt") // 2
+    assert 0 < _step(out / "checkpoints" / "last.ckpt") < per_epoch  # stopped mid-epoch
+    _run(_train_cmd(tiny_run, out, 1, "--resume"))  # finishes the first epoch
+    assert _step(out / "checkpoints" / "last.ckpt") == per_epoch
+    _run(_train_cmd(tiny_run, out, 2, "--resume"))  # 1 epoch + --resume to 2 epochs
+    _assert_same_weights(out / "checkpoints" / "last.ckpt", two_epochs / "checkpoints" / "last.ckpt")
+    _assert_same_weights(out / "checkpoints" / "best.ckpt", two_epochs / "checkpoints" / "best.ckpt")
+
+
+def test_ctrl_c_exits_130_and_resume_continues_exactly(tiny_run, two_epochs, tmp_path):
+    import signal
+
+    out = tmp_path / "run"
+    proc = _start_and_wait_for_a_checkpoint(_train_cmd(tiny_run, out, 2, "--checkpoint-every", "3"), out)
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130, err
+    assert err.strip().splitlines()[-1] == "granp train: interrupted; rerun with --resume"
+    assert "Traceback" not in err
+    assert json.loads((out / "run.json").read_text())["finished"] is False
+    _run(_train_cmd(tiny_run, out, 2, "--resume"))
+    assert json.loads((out / "run.json").read_text())["finished"] is True
+    _assert_same_weights(out / "checkpoints" / "last.ckpt", two_epochs / "checkpoints" / "last.ckpt")

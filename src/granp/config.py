@@ -130,7 +130,8 @@ def check_types(obj) -> None:
     for f in fields(obj):
         ok, value = _matches(getattr(obj, f.name), str(f.type))
         if not ok:
-            kind = str(f.type).replace("float", "finite number").replace("None", "null")
+            names = {"float": "finite number", "None": "null"}
+            kind = " or ".join(names.get(a.strip(), a.strip()) for a in str(f.type).split("|"))
             raise GranpError(f"option '{f.name}': expected {kind}, got {getattr(obj, f.name)!r}")
         object.__setattr__(obj, f.name, value)
 

@@ -48,8 +48,10 @@ def train(data: str | Path, out: str | Path, cfg: TrainConfig, resume: bool = Fa
     stats = init_stats(cfg.init, dm.data.protocol, data) if cfg.init else dm.data.stats
     try:
         module = LitModel(cfg.to_dict(), stats, dm.data.protocol.to_dict())
-    except (ValueError, AssertionError, TypeError, RuntimeError) as exc:  # an option the model's layers cannot take
-        raise GranpError(f"model '{cfg.model}' options {cfg.options}: {' '.join(str(exc).split()) or type(exc).__name__}") from None
+    except (ValueError, AssertionError, TypeError, RuntimeError) as exc:  # options the model's layers cannot take
+        default = TrainConfig(model=cfg.model).options
+        asked = ", ".join(f"{k}={v}" for k, v in cfg.options.items() if default.get(k) != v) or "its default options"
+        raise GranpError(f"model '{cfg.model}' with {asked}: {' '.join(str(exc).split()) or type(exc).__name__}") from None
     dm.batch_size = module.model.loader_batch_size(cfg.batch_size)
     dm.model = module.model  # the model says how its batches are served (scene context)
     train_split = dm.splits["train"]
