@@ -52,6 +52,15 @@ def recording_flows(cfg: DatasetConfig) -> list[tuple[float, float]]:
     return [(round(float(b * s[0])), round(float(b * s[1]))) for b, s in zip(base, skew)]
 
 
+def recording_phases(cfg: DatasetConfig) -> list[float]:
+    """Phase (s) of the profile's demand cycle per recording, drawn from the seed (0 without a cycle)."""
+    period = PROFILES[cfg.profile].period_s
+    if period is None:
+        return [0.0] * cfg.recordings
+    rng = np.random.default_rng([cfg.seed, 1])
+    return [round(float(p), 1) for p in rng.uniform(0.0, period, cfg.recordings)]
+
+
 def simulate_dataset(out: str | Path, cfg: DatasetConfig, workers: int | None = None, progress: bool = True) -> list[Path]:
     """Simulate `cfg.recordings` recordings into `out`; finished ones are kept on a rerun."""
     out = Path(out)
@@ -60,7 +69,8 @@ def simulate_dataset(out: str | Path, cfg: DatasetConfig, workers: int | None = 
     flows = recording_flows(cfg)
     todo = [i for i in range(1, cfg.recordings + 1) if not is_complete(out, i)]
     workers = max(1, min(workers or os.cpu_count() or 1, len(todo) or 1))
-    jobs = [(out, cfg, i, flows[i - 1]) for i in todo]
+    phases = recording_phases(cfg)
+    jobs = [(out, cfg, i, flows[i - 1], phases[i - 1]) for i in todo]
     if not jobs:
         return [out]
     with mp.Manager() as manager:
@@ -79,7 +89,7 @@ def simulate_dataset(out: str | Path, cfg: DatasetConfig, workers: int | None = 
     return [out]
 
 
-def _simulate_one(out: Path, cfg: DatasetConfig, rec_id: int, flow: tuple[float, float], q) -> dict:
+def _simulate_one(out: Path, cfg: DatasetConfig, rec_id: int, flow: tuple[float, float], phase: float, q) -> dict:
     from granp.sim import SimConfig, simulate
 
     seed = int(np.random.SeedSequence([cfg.seed, rec_id]).generate_state(1)[0] % (2**31))
@@ -92,7 +102,7 @@ def _simulate_one(out: Path, cfg: DatasetConfig, rec_id: int, flow: tuple[float,
         flow_lower=flow[1],
         warmup_s=profile.warmup_s,
         lane_drop=profile.lane_drop,
-        demand_knots=profile.demand_knots(cfg.minutes * 60),
+        demand_knots=profile.demand_knots(cfg.minutes * 60, phase),
     )
     with tempfile.TemporaryDirectory(prefix=f"granp-sim-{rec_id:02d}-") as work:
         raw = simulate(sim_cfg, Path(work), progress=lambda frac: q.put((rec_id, frac)))
@@ -135,7 +145,10 @@ def _check_or_write_config(out: Path, cfg: DatasetConfig) -> None:
             "name": profile.name,
             "lane_drop": profile.lane_drop,
             "warmup_s": profile.warmup_s,
-            "demand_knots_s_factor": [list(k) for k in profile.demand_knots(cfg.minutes * 60)],
+            "cycle_phase_s": recording_phases(cfg),
+            "demand_knots_s_factor": [
+                [list(k) for k in profile.demand_knots(cfg.minutes * 60, phase)] for phase in recording_phases(cfg)
+            ],
         },
     }
     if path.exists():

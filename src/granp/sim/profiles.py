@@ -25,14 +25,18 @@ class Profile:
     knots: tuple[tuple[float, float], ...] = ()
     period_s: float | None = None
 
-    def demand_knots(self, recorded_s: float) -> tuple[tuple[float, float], ...]:
-        """Knots in SUMO time (seconds from the start of the warm-up) for a recording of ``recorded_s``."""
+    def demand_knots(self, recorded_s: float, phase_s: float = 0.0) -> tuple[tuple[float, float], ...]:
+        """Knots in SUMO time (seconds from the start of the warm-up) for a recording of ``recorded_s``.
+
+        The cycle starts ``phase_s`` seconds before the recording does, so that recordings
+        of one call (and the test split, their last vehicles) see it at different phases.
+        """
         if not self.knots:
             return ()
         before = [(t, f) for t, f in self.knots if t < 0]
         cycle = [(t, f) for t, f in self.knots if t >= 0]
         out = list(before)
-        start = 0.0
+        start = -phase_s
         while True:
             out += [(start + t, f) for t, f in cycle]
             if self.period_s is None or start + self.period_s > recorded_s:
@@ -50,7 +54,7 @@ PROFILES = {
     "mixed": Profile(
         "mixed",
         lane_drop=True,
-        flow_range=(2200.0, 2600.0),
+        flow_range=(2000.0, 2400.0),
         warmup_s=120.0,
         knots=((0.0, 1.0), (30.0, 1.0), (60.0, 1.45), (120.0, 1.45), (150.0, 0.5), (300.0, 0.5)),
         period_s=300.0,
@@ -59,7 +63,7 @@ PROFILES = {
     "congested": Profile(
         "congested",
         lane_drop=True,
-        flow_range=(2000.0, 2200.0),
+        flow_range=(1900.0, 2100.0),
         warmup_s=300.0,
         knots=((-300.0, 1.5), (-120.0, 1.5), (-60.0, 1.0)),
     ),
