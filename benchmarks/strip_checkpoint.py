@@ -16,7 +16,7 @@ KEEP = ("state_dict", "hyper_parameters", "hparams_name", "pytorch-lightning_ver
 
 def main() -> None:
     src, dst = Path(sys.argv[1]), Path(sys.argv[2])
-    ckpt = torch.load(src, map_location="cpu", weights_only=False)
+    ckpt = torch.load(src, map_location="cpu", weights_only=True)
     dst.parent.mkdir(parents=True, exist_ok=True)
     torch.save({k: ckpt[k] for k in KEEP if k in ckpt}, dst)
     print(f"{dst}: {dst.stat().st_size / 1e6:.2f} MB (from {src.stat().st_size / 1e6:.2f} MB)")

@@ -8,7 +8,8 @@ from scipy.stats import multivariate_normal
 from granp.config import TrainConfig
 from granp.datasets.prepared import PreparedData
 from granp.distributions import BivariateGaussian, GaussianMixture
-from granp.evaluate import evaluate, load_checkpoint
+from granp.evaluate import evaluate
+from granp.runs import load_checkpoint
 from granp.layers.social_pooling import CELL_LENGTH_M, lane_grid_index, social_tensor
 from granp.models.registry import model_class
 from granp.training.train import train

@@ -9,7 +9,7 @@ import torch
 from granp.cli import main
 from granp.datasets.prepared import PreparedData
 from granp.distributions import BivariateGaussian
-from granp.evaluate import load_checkpoint
+from granp.runs import load_checkpoint
 from granp.metrics.calibration import LEVELS, CoverageCurve, chi2_2dof
 from granp.plots.attention import top_attention
 from granp.plots.cases import pick_case
@@ -100,6 +100,16 @@ def test_sweep_is_resumable(tiny_prepared, tmp_path, capsys):
     assert main(argv) == 0
     assert "done before, kept" in capsys.readouterr().out
     assert before == {p: p.stat().st_mtime_ns for p in tmp_path.glob("runs/*/eval_test.json")}
+    # A result that does not say it was made on this data is recomputed, not kept.
+    stale = tmp_path / "runs" / "hidden8_heads2" / "eval_test.json"
+    r = json.loads(stale.read_text())
+    stale.write_text(json.dumps({**r, "data_sha256": "0" * 64}))
+    assert main(argv) == 0
+    assert json.loads(stale.read_text())["data_sha256"] == r["data_sha256"]
+    # Another budget than the finished runs': refused, not mixed into one figure.
+    capsys.readouterr()
+    assert main(argv[:-1] + ["0.05"]) == 2
+    assert "holds a finished run with other options (max_minutes)" in capsys.readouterr().err
 
 
 def test_report_html_is_self_contained(tiny_run, tmp_path):

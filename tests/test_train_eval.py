@@ -10,7 +10,7 @@ from granp.api import Predictor
 from granp.cli import main
 from granp.datasets.highd import read_recording
 from granp.datasets.prepared import PreparedData
-from granp.evaluate import load_checkpoint
+from granp.runs import load_checkpoint
 
 @pytest.fixture(scope="module")
 def run(tiny_run):
@@ -37,7 +37,7 @@ def test_existing_run_needs_resume_and_resume_continues(run, capsys, tmp_path):
     copy = tmp_path / "copy"
     shutil.copytree(out, copy)
     assert main(["train", "--data", str(run["data"]), "--out", str(copy), "--config", str(run["cfg"]), "--max-epochs", "2", "--resume", "--quiet"]) == 0
-    assert torch.load(copy / "checkpoints" / "last.ckpt", weights_only=False)["epoch"] == 1  # 0-based: two epochs done
+    assert torch.load(copy / "checkpoints" / "last.ckpt", weights_only=True)["epoch"] == 1  # 0-based: two epochs done
     rows = [r for v in ("version_0", "version_1") for r in csv.DictReader((copy / "logs" / v / "metrics.csv").open())]
     assert sorted(r["epoch"] for r in rows if r.get("val_nll_nats_m")) == ["0", "1"]
 
