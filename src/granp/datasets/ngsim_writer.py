@@ -108,17 +108,20 @@ def ngsim_rows(rec: Recording, start_ms: int = DEFAULT_START_MS) -> pd.DataFrame
 
 
 def write_ngsim(rows: pd.DataFrame, path: str | Path, layout: str = "raw", location: str = "i-80") -> Path:
-    """Write NGSIM rows as the original whitespace file ('raw') or the CSV export ('csv')."""
+    """Write NGSIM rows as the original whitespace file ('raw') or the CSV export ('csv').
+
+    The CSV's Location is `rows["Location"]` where present, else `location`.
+    """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     with atomic_path(path) as tmp:
         if layout == "raw":
-            rows.to_csv(tmp, sep=" ", header=False, index=False, float_format="%.3f", lineterminator="\n")
+            rows[RAW_COLUMNS].to_csv(tmp, sep=" ", header=False, index=False, float_format="%.3f", lineterminator="\n")
         elif layout == "csv":
             out = rows.copy()
             for col in CSV_EXTRA[:-1]:
                 out[col] = 0
-            out["Location"] = location
+            out["Location"] = rows["Location"] if "Location" in rows else location
             # The export's order: the zones and section columns sit between Lane_ID and Preceding.
             order = RAW_COLUMNS[:14] + CSV_EXTRA[:-1] + RAW_COLUMNS[14:] + ["Location"]
             out.rename(columns={"v_Length": "v_length"})[[c if c != "v_Length" else "v_length" for c in order]].to_csv(
