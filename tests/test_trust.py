@@ -356,3 +356,23 @@ def test_ctrl_c_exits_130_and_resume_continues_exactly(tiny_run, two_epochs, tmp
     _run(_train_cmd(tiny_run, out, 2, "--resume"))
     assert json.loads((out / "run.json").read_text())["finished"] is True
     _assert_same_weights(out / "checkpoints" / "last.ckpt", two_epochs / "checkpoints" / "last.ckpt")
+
+
+def test_keyboard_interrupt_that_lightning_catches_is_exit_130(tiny_run, tmp_path, monkeypatch, capsys):
+    """A KeyboardInterrupt raised inside the loop (a second Ctrl-C): Lightning turns it into exit(1); we say 130."""
+    import signal
+
+    from granp.runs import StepSeeds
+
+    def interrupt(self, trainer, *args):
+        if trainer.global_step == 2:
+            raise KeyboardInterrupt
+
+    monkeypatch.setattr(StepSeeds, "on_train_batch_start", interrupt)
+    out = tmp_path / "run"
+    argv = ["train", "--data", str(tiny_run["data"]), "--out", str(out), "--config", str(tiny_run["cfg"]),
+            "--max-steps", "4", "--checkpoint-every", "1", "--quiet"]  # fmt: skip
+    assert main(argv) == 130
+    assert capsys.readouterr().err.strip().splitlines()[-1] == "granp train: interrupted; rerun with --resume"
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    assert _step(out / "checkpoints" / "last.ckpt") == 2

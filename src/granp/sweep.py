@@ -26,12 +26,13 @@ def run_sweep(data: str | Path, hidden: list[int], heads: list[int], out: str | 
     from granp.training.train import train
 
     out = Path(out)
+    bad = [(h, k) for h in hidden for k in heads if h % k]  # checked before any run is trained
+    if bad:
+        raise GranpError(f"hidden size {bad[0][0]} is not divisible by {bad[0][1]} heads (the cross-attention needs it)")
     data_sha256 = PreparedData(data).sha256
     runs = []
     for h in hidden:
         for k in heads:
-            if h % k:
-                raise GranpError(f"hidden size {h} is not divisible by {k} heads (the cross-attention needs it)")
             run = out / "runs" / run_name(h, k)
             result_path = run / "eval_test.json"
             cfg = TrainConfig(max_minutes=max_minutes_per_run, seed=seed, options={"hidden": h, "heads": k})
@@ -41,7 +42,7 @@ def run_sweep(data: str | Path, hidden: list[int], heads: list[int], out: str | 
                 resume = resume_checkpoint(run) is not None
                 log(f"{run_name(h, k)}: {'resuming' if resume else 'training'} ({max_minutes_per_run:g} min budget)")
                 best = train(data, run, cfg, resume=resume, progress=False)
-            r = json.loads(result_path.read_text()) if result_path.exists() else {}
+            r = _earlier_result(result_path)
             if r.get("data_sha256") == data_sha256 and r.get("checkpoint") == str(best) and r.get("seed") == seed:
                 log(f"{run_name(h, k)}: done before, kept")
             else:
@@ -54,6 +55,14 @@ def run_sweep(data: str | Path, hidden: list[int], heads: list[int], out: str | 
     with atomic_path(out / "sweep.json") as tmp:
         tmp.write_text(json.dumps(sweep, indent=2) + "\n")
     return sweep
+
+
+def _earlier_result(path: Path) -> dict:
+    """An earlier evaluation, or {} when there is none or it is unreadable (then it is recomputed)."""
+    try:
+        return json.loads(path.read_text())
+    except (OSError, json.JSONDecodeError, UnicodeDecodeError):
+        return {}
 
 
 def sweep_figure(sweep: dict, out_stem: Path) -> list[Path]:

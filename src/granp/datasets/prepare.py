@@ -65,8 +65,13 @@ def _prepare_one(directory: Path, rec_id: int, out: Path, proto: Protocol) -> di
     """Make (or reuse) one recording's part; returns its record for the summary."""
     part, tag = out / "parts" / f"{rec_id:02d}.npz", out / "parts" / f"{rec_id:02d}.json"
     fp = _fingerprint(directory, rec_id, proto)
-    if part.exists() and tag.exists() and json.loads(tag.read_text()).get("fingerprint") == fp:
-        return json.loads(tag.read_text())["record"]
+    if part.exists() and tag.exists():
+        try:
+            done = json.loads(tag.read_text())
+        except (json.JSONDecodeError, UnicodeDecodeError):  # a damaged tag: make the part again
+            done = {}
+        if done.get("fingerprint") == fp and "record" in done:
+            return done["record"]
     rec = read_recording(directory, rec_id)
     arrays = extract(rec, proto, str(recording_paths(directory, rec_id)["tracks"]))
     part.parent.mkdir(parents=True, exist_ok=True)
