@@ -223,3 +223,20 @@ def test_evaluate_baselines(trained, tiny_prepared):
             assert r["min_of_k_ade_m"] > 0 and r["min_of_k_fde_m"] > 0
             assert r["inference_ms_per_1000_k_samples"] > 0 and r["inference_ms_per_1000_one_sample"] > 0
             assert "fitted" in r["note"]
+
+
+def test_report_and_plots_serve_a_baseline_run_or_refuse_in_one_line(trained, tiny_prepared, tmp_path, capsys):
+    import shutil
+
+    from granp.cli import main
+
+    run = tmp_path / "run"
+    shutil.copytree(trained["slstm"].parents[1], run)
+    ckpt, data = run / "checkpoints" / "best.ckpt", str(tiny_prepared)
+    assert main(["plot", "attention", "--ckpt", str(ckpt), "--data", data, "--out", str(tmp_path / "fig")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and f"{ckpt}: a slstm checkpoint; this command needs a model with attention" in err[0]
+    assert main(["evaluate", "--model", "slstm", "--ckpt", str(ckpt), "--data", data, "--json", str(run / "eval_slstm.json")]) == 0
+    assert main(["report", "--run", str(run)]) == 0
+    md = (run / "report.md").read_text()
+    assert "SLSTM has no graph attention to draw." in md and "uncertainty_lane-change" in md

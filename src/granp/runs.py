@@ -111,21 +111,27 @@ def run_info(out: str | Path) -> dict | None:
         raise GranpError(f"{path}: truncated or not JSON ({exc})") from None
 
 
-# Options that say how long to train or how often to save, not what is trained: a resumed run may change them.
-BUDGET_KEYS = ("max_epochs", "max_steps", "max_minutes", "checkpoint_every_n_steps")
+# How long to train: a resumed run may change it (a finished run is reused only with the same).
+BUDGET_KEYS = ("max_epochs", "max_steps", "max_minutes")
+# How often to save: changes nothing that is trained.
+SAVING_KEYS = ("checkpoint_every_n_steps",)
+
+
+def _differences(out: Path, cfg, ignore: tuple[str, ...]) -> list[str]:
+    """Options of `cfg` that differ from the run's config.yaml, leaving out `ignore`."""
+    from granp.config import TrainConfig
+
+    saved, asked = TrainConfig.load(out / CONFIG_NAME).to_dict(), cfg.to_dict()
+    return sorted(k for k in saved.keys() | asked.keys() if k not in ignore and saved.get(k) != asked.get(k))
 
 
 def check_resumable(out: Path, cfg, data_sha256: str) -> Path:
     """The checkpoint to resume `out` from, after checking the run was started with `cfg` (budget aside) on this data."""
-    from granp.config import TrainConfig
-
     last = resume_checkpoint(out)
     if last is None:
         raise GranpError(f"{out / CHECKPOINTS}: no checkpoint to resume from; start the run without --resume")
-    saved = TrainConfig.load(out / CONFIG_NAME)
-    ignore = {k: None for k in BUDGET_KEYS}
-    if {**saved.to_dict(), **ignore} != {**cfg.to_dict(), **ignore}:
-        diff = sorted(k for k, v in saved.to_dict().items() if k not in ignore and cfg.to_dict().get(k) != v)
+    diff = _differences(out, cfg, BUDGET_KEYS + SAVING_KEYS)
+    if diff:
         raise GranpError(f"{out / CONFIG_NAME}: the run was started with other options ({', '.join(diff)}); "
                          "resume with the same ones")  # fmt: skip
     check_same_data(out, data_sha256)
@@ -135,7 +141,9 @@ def check_resumable(out: Path, cfg, data_sha256: str) -> Path:
 
 def check_same_data(out: Path, data_sha256: str) -> None:
     info = run_info(out) or {}
-    if info.get("data_sha256") != data_sha256:
+    if "data_sha256" not in info:
+        raise GranpError(f"{out / RUN_INFO}: records no data hash (made by an older granp); use another --out or remove {out}")
+    if info["data_sha256"] != data_sha256:
         raise GranpError(f"{out}: was trained on other data (data hash {str(info.get('data_sha256'))[:16]}, "
                          f"now {data_sha256[:16]}); use the same --data or another --out")  # fmt: skip
 
@@ -171,14 +179,11 @@ def finished_checkpoint(run: Path, cfg, data_sha256: str) -> Path | None:
 
     None if `run` holds no finished run; a finished run with other options or data is refused.
     """
-    from granp.config import TrainConfig
-
     info = run_info(run)
     if not info or not info.get("finished"):
         return None
-    saved = TrainConfig.load(run / CONFIG_NAME)
-    if saved.to_dict() != cfg.to_dict():
-        diff = sorted(k for k, v in saved.to_dict().items() if cfg.to_dict().get(k) != v)
+    diff = _differences(run, cfg, SAVING_KEYS)
+    if diff:
         raise GranpError(f"{run}: holds a finished run with other options ({', '.join(diff)}); "
                          "choose another --out or remove it")  # fmt: skip
     check_same_data(run, data_sha256)
