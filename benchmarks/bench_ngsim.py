@@ -7,7 +7,7 @@ direction, one worker). Each direction of each recording becomes one period of
 one-way 10 Hz traffic in NGSIM's layout: one whitespace file per period ('raw'), or
 all periods in one CSV export with two Locations and Global_Time an hour apart
 ('csv'; vehicle ids repeat across periods, as in NGSIM). Each layout is converted and
-prepared in a fresh process (one worker); prints rows, seconds per stage, peak
+prepared in a fresh process (one worker); prints rows, wall seconds per stage, CPU seconds, peak
 memory (after converting, and in all: prepare holds every recording's 5 Hz states), and the extrapolation to the full NGSIM US-101 + I-80 (about 11 M rows; every
 stage is linear in rows).
 """
@@ -48,20 +48,25 @@ def write_inputs(sim: Path, work: Path) -> dict[str, list[Path]]:
     return {"raw": raw_files, "csv": [csv_path]}
 
 
+def _cpu_s() -> float:
+    r = resource.getrusage(resource.RUSAGE_SELF)
+    return r.ru_utime + r.ru_stime
+
+
 def child(inputs: list[Path], out: Path) -> None:
     from granp.datasets.ngsim import convert_ngsim
     from granp.datasets.prepare import prepare
 
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), _cpu_s()
     record = convert_ngsim(inputs, out / "highd", log=lambda *_: None)
-    t1 = time.perf_counter()
+    t1, c1 = time.perf_counter(), _cpu_s()
     convert_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     summary = prepare(out / "highd", out / "prep", log=lambda *_: None)
-    t2 = time.perf_counter()
+    t2, c2 = time.perf_counter(), _cpu_s()
     rows = sum(r["tracks_rows"] for r in summary["inputs"])
     samples = sum(s["n_samples"] for s in summary["splits"].values())
     peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
-    print(json.dumps({"convert_s": t1 - t0, "prepare_s": t2 - t1, "rows": rows, "samples": samples,
+    print(json.dumps({"convert_s": t1 - t0, "prepare_s": t2 - t1, "cpu_s": c2 - c0, "rows": rows, "samples": samples,
                       "recordings": len(record["recordings"]), "convert_peak_mb": convert_mb, "peak_mb": peak_mb}))  # fmt: skip
 
 
@@ -70,9 +75,13 @@ def main() -> None:
     ap.add_argument("--sim", type=Path, default=None, help="highD-format simulated recordings to use")
     ap.add_argument("--layout", choices=("raw", "csv", "both"), default="both")
     ap.add_argument("--child", nargs="+", type=Path, default=None, help=argparse.SUPPRESS)
+    ap.add_argument("--write", nargs=2, type=Path, default=None, help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.child:
         child(args.child[1:], args.child[0])
+        return
+    if args.write:  # in its own process: Linux keeps a parent's peak RSS in ru_maxrss across exec
+        print(json.dumps({k: [str(p) for p in v] for k, v in write_inputs(*args.write).items()}))
         return
 
     work = Path(tempfile.mkdtemp(prefix="granp-bench-ngsim-"))
@@ -85,7 +94,8 @@ def main() -> None:
                  "--flow", "3200", "--seed", "0", "--workers", "1", "--quiet"],  # fmt: skip
                 check=True,
             )
-        inputs = write_inputs(sim, work)
+        res = subprocess.run([sys.executable, __file__, "--write", str(sim), str(work)], check=True, capture_output=True, text=True)
+        inputs = {k: [Path(p) for p in v] for k, v in json.loads(res.stdout.strip().splitlines()[-1]).items()}
         for layout in ("raw", "csv") if args.layout == "both" else (args.layout,):
             out = work / f"out_{layout}"
             res = subprocess.run(
@@ -102,7 +112,10 @@ def main() -> None:
             )
             est = NGSIM_ROWS / m["rows"] * total
             verdict = "within" if est <= TARGET_S else "OVER"
-            print(f"  full NGSIM US-101 + I-80 (~{NGSIM_ROWS / 1e6:.0f} M rows): about {est / 60:.1f} min ({verdict} the 5-minute target)")
+            cpu_est = NGSIM_ROWS / m["rows"] * m["cpu_s"]
+            print(f"  CPU time {m['cpu_s']:.1f} s (the wall time of an otherwise idle core; wall above CPU means a busy machine)")
+            print(f"  full NGSIM US-101 + I-80 (~{NGSIM_ROWS / 1e6:.0f} M rows): about {est / 60:.1f} min wall as measured, "
+                  f"{cpu_est / 60:.1f} min of CPU ({verdict} the 5-minute target as measured)")
     finally:
         shutil.rmtree(work, ignore_errors=True)
 

@@ -103,15 +103,19 @@ def _read_raw(path: Path) -> pd.DataFrame:
     except (ValueError, pd.errors.ParserError) as exc:
         _diagnose_raw(path)
         raise GranpError(f"{path}: not readable as NGSIM data ({' '.join(str(exc).split())})") from None
-    if not np.isfinite(df[USED].to_numpy()).all():
+    if not _all_finite(df):
         _diagnose_raw(path)
     if df.empty:
         raise GranpError(f"{path}: no data rows")
     # Blank lines are skipped by the parser; line numbers in messages count them.
     out = df[USED].copy()
-    out["Location"] = path.name
+    out["Location"] = pd.Categorical.from_codes(np.zeros(len(out), np.int8), [path.name])
     out["line"] = _data_line_numbers(path, len(df))
     return out
+
+
+def _all_finite(df: pd.DataFrame) -> bool:
+    return all(np.isfinite(df[c].to_numpy()).all() for c in USED)
 
 
 def _data_line_numbers(path: Path, n: int) -> np.ndarray:
@@ -165,7 +169,8 @@ def _read_csv(path: Path) -> pd.DataFrame:
     header, mapping = _header_map(path)
     cols = USED + ["Location"]
     types = {mapping[c]: pa.float64() for c in USED}
-    types[mapping["Location"]] = pa.string()
+    # Dictionary-encoded: 11 M copies of a handful of names would cost more than the numbers.
+    types[mapping["Location"]] = pa.dictionary(pa.int32(), pa.string())
     try:
         table = pacsv.read_csv(
             path,
@@ -175,11 +180,12 @@ def _read_csv(path: Path) -> pd.DataFrame:
         _diagnose_csv(path, header, mapping)
         raise GranpError(f"{path}: not readable as NGSIM data ({' '.join(str(exc).split())})") from None
     df = pd.DataFrame({c: table.column(mapping[c]).to_pandas() for c in cols})
-    if not np.isfinite(df[USED].to_numpy()).all() or df["Location"].isna().any():
+    if not _all_finite(df) or df["Location"].isna().any():
         _diagnose_csv(path, header, mapping)
     if df.empty:
         raise GranpError(f"{path}: no data rows")
-    df["Location"] = df["Location"].str.strip().str.lower()
+    names, codes = np.unique(df["Location"].cat.categories.str.strip().str.lower(), return_inverse=True)
+    df["Location"] = pd.Categorical.from_codes(codes.reshape(-1)[df["Location"].cat.codes.to_numpy()], names)
     # Quoted fields may hold newlines in principle; NGSIM's do not, so row i is line i + 2.
     df["line"] = np.arange(2, len(df) + 2)
     return df
@@ -206,7 +212,7 @@ def split_tracks(df: pd.DataFrame, path: Path) -> pd.DataFrame:
     df = df.sort_values(["Location", "Vehicle_ID", "Global_Time", "line"], kind="stable").reset_index(drop=True)
     vid = df["Vehicle_ID"].to_numpy()
     gt = df["Global_Time"].to_numpy()
-    loc = df["Location"].to_numpy()
+    loc = df["Location"].cat.codes.to_numpy()
     same_vehicle = np.r_[False, (vid[1:] == vid[:-1]) & (loc[1:] == loc[:-1])]
     dt = np.r_[0.0, np.diff(gt)]
 
@@ -241,7 +247,7 @@ def split_tracks(df: pd.DataFrame, path: Path) -> pd.DataFrame:
 def assign_periods(df: pd.DataFrame) -> pd.DataFrame:
     """A `period` per Location: a new one where no vehicle is seen for more than NEW_TRACK_MS."""
     times = df[["Location", "Global_Time"]].drop_duplicates().sort_values(["Location", "Global_Time"])
-    loc = times["Location"].to_numpy()
+    loc = times["Location"].cat.codes.to_numpy()
     gt = times["Global_Time"].to_numpy()
     new = np.r_[True, (loc[1:] != loc[:-1]) | (np.diff(gt) > NEW_TRACK_MS)]
     times["period"] = np.cumsum(new)
@@ -338,12 +344,13 @@ def convert_ngsim(inputs: list[str | Path], out: str | Path, opts: ConvertOption
             df = read_ngsim(path)
             is_csv = df.attrs["csv"]
             if is_csv:
-                found = sorted(df["Location"].unique())
+                found = sorted(df["Location"].unique().tolist())
                 seen_locations.update(found)
                 skipped = [loc for loc in found if loc not in wanted]
                 if skipped:
                     log(f"{path}: skipping location(s) {', '.join(skipped)} (ask for them with --locations)")
                 df = df[df["Location"].isin(wanted)]
+                df["Location"] = df["Location"].cat.remove_unused_categories()
                 if df.empty:
                     continue
             for recording in _recordings(df, path, is_csv):
@@ -372,7 +379,7 @@ def _recordings(df: pd.DataFrame, path: Path, is_csv: bool):
     """(location, rows, lane layout, section length) per recording, in time order."""
     df = split_tracks(df, path)
     df = assign_periods(df)
-    for location, loc_rows in df.groupby("Location", sort=False):
+    for location, loc_rows in df.groupby("Location", sort=False, observed=True):
         if is_csv and location not in FREEWAYS:
             loc_rows = _northbound(loc_rows)
         layout = lane_layout(loc_rows["Local_X"].to_numpy() * FT, loc_rows["Lane_ID"].to_numpy().astype(np.int64))
