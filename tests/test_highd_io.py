@@ -86,6 +86,7 @@ CASES = [
     ("tracks", _set("xVelocity", 4, "-inf"), "01_tracks.csv: line 6, column 'xVelocity': non-finite value '-inf'"),
     ("tracks", _set("y", 7, "nan"), "01_tracks.csv: line 9, column 'y': non-finite value 'nan'"),
     ("tracksMeta", _set("width", 1, "NaN"), "01_tracksMeta.csv: line 3, column 'width': non-finite value 'NaN'"),
+    ("recordingMeta", _set("upperLaneMarkings", 0, "8.5;12.25;inf"), "01_recordingMeta.csv: line 2, column 'upperLaneMarkings': non-finite value 'inf'"),
     ("tracks", lambda t: t.drop(index=[50]).reset_index(drop=True), "01_tracks.csv: line 52, column 'frame': vehicle 1 jumps from frame 50 to 52"),
     ("tracksMeta", _set("drivingDirection", 2, "3"), "01_tracksMeta.csv: line 4, column 'drivingDirection': unknown value 3"),
     ("tracksMeta", _set("numFrames", 0, "99"), "01_tracksMeta.csv: line 2, column 'numFrames': says 99 for vehicle 1, but 01_tracks.csv has 100"),

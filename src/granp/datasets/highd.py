@@ -212,11 +212,14 @@ def _read_table(path: Path, schema) -> pd.DataFrame:
             if kind == "list":
                 for row, text in enumerate(col):
                     try:
-                        parse_markings(text)
+                        marks = parse_markings(text)
                     except ValueError:
                         raise GranpError(
                             f"{path}: line {row + 2}, column '{name}': expected ';'-separated numbers, got '{text}'"
                         ) from None
+                    if not np.all(np.isfinite(marks)):
+                        bad = next(v.strip() for v in text.split(";") if v.strip() and not np.isfinite(float(v)))
+                        raise GranpError(f"{path}: line {row + 2}, column '{name}': non-finite value '{bad}'")
             out[name] = col
     return pd.DataFrame(out, columns=[name for name, _, _ in schema if name in present])
 
