@@ -245,3 +245,16 @@ def test_api_predicts_on_a_converted_recording(tiny_run, tmp_path, one_thread):
     # Centre at frame 35: front 100 + 50 * 3.4 ft minus half the 15 ft length; 0.2 s later about 10 ft further.
     centre_35 = (100.0 + 50.0 * 3.4 - 7.5) * FT
     assert abs(mean[0, 0] - (centre_35 + 10.0 * FT)) < 0.5 and abs(mean[0, 1] - 6.0 * FT) < 0.3
+
+
+def test_command_line(road, tmp_path, capsys):
+    rows = pd.read_csv(road, sep=r"\s+", header=None, names=RAW_COLUMNS)
+    write_ngsim(rows, tmp_path / "export.csv", "csv", location="us-101")
+    assert main(["convert", "ngsim", str(tmp_path / "export.csv"), "--out", str(tmp_path / "a"), "--smooth"]) == 0
+    assert "wrote 1 recording(s)" in capsys.readouterr().out
+    config = json.loads((tmp_path / "a" / "conversion.json").read_text())
+    assert config["smooth"] is True and config["locations"] == ["us-101", "i-80"]
+    argv = ["convert", "ngsim", str(tmp_path / "export.csv"), "--out", str(tmp_path / "b"), "--locations", "us-101,peachtree"]
+    assert main(argv) == 2
+    assert "--locations: no rows for peachtree (found us-101)" in capsys.readouterr().err
+    assert not (tmp_path / "b").exists()
