@@ -159,6 +159,20 @@ def tiny_prepared(tmp_path_factory):
 
 TINY_CONFIG = {"batch_size": 48, "options": {"hidden": 16, "heads": 2, "context_size": 16, "eval_context_size": 32, "z_samples": 3}}
 
+# Small options of every registered model, so that every test runs in seconds on two cores.
+TINY_MODEL_OPTIONS = {
+    "granp": TINY_CONFIG["options"],
+    "slstm": {"encoder_size": 16, "decoder_size": 16, "input_embedding": 8, "dyn_embedding": 8, "social_fc": 8,
+              "pretrain_epochs": 0},
+    "slstm_ar": {"embedding": 8, "social_embedding": 8, "hidden": 16},
+    "cslstm": {"encoder_size": 16, "decoder_size": 16, "input_embedding": 8, "dyn_embedding": 8,
+               "conv1_filters": 8, "conv2_filters": 4, "pretrain_epochs": 0},
+    "nlslstm": {"encoder_size": 16, "decoder_size": 16, "input_embedding": 8, "dyn_embedding": 8,
+                "local_filters": 8, "attention_dim": 8, "heads": 2, "pretrain_epochs": 0},
+    "sgan": {"embedding": 8, "encoder_hidden": 8, "decoder_hidden": 16, "mlp_dim": 16, "bottleneck_dim": 8,
+             "pool_hidden": 16, "noise_dim": 4, "disc_hidden": 8, "best_k": 3, "eval_samples": 5},
+}  # fmt: skip
+
 
 @pytest.fixture(scope="session")
 def tiny_run(tiny_prepared, tmp_path_factory):

@@ -5,6 +5,8 @@ import pytest
 import torch
 from scipy.stats import multivariate_normal
 
+from conftest import TINY_MODEL_OPTIONS as TINY
+
 from granp.config import TrainConfig
 from granp.datasets.prepared import PreparedData
 from granp.distributions import BivariateGaussian, GaussianMixture
@@ -14,17 +16,7 @@ from granp.layers.social_pooling import CELL_LENGTH_M, lane_grid_index, social_t
 from granp.models.registry import model_class
 from granp.training.train import train
 
-BASELINES = ["slstm", "cslstm", "nlslstm", "sgan"]
-# Small sizes so that every test runs in seconds on two cores.
-TINY = {
-    "slstm": {"embedding": 8, "social_embedding": 8, "hidden": 16},
-    "cslstm": {"encoder_size": 16, "decoder_size": 16, "input_embedding": 8, "dyn_embedding": 8,
-               "conv1_filters": 8, "conv2_filters": 4, "pretrain_epochs": 0},
-    "nlslstm": {"encoder_size": 16, "decoder_size": 16, "input_embedding": 8, "dyn_embedding": 8,
-                "local_filters": 8, "attention_dim": 8, "heads": 2, "pretrain_epochs": 0},
-    "sgan": {"embedding": 8, "encoder_hidden": 8, "decoder_hidden": 16, "mlp_dim": 16, "bottleneck_dim": 8,
-             "pool_hidden": 16, "noise_dim": 4, "disc_hidden": 8, "best_k": 3, "eval_samples": 5},
-}  # fmt: skip
+BASELINES = ["slstm", "slstm_ar", "cslstm", "nlslstm", "sgan"]
 
 
 pytestmark = pytest.mark.usefixtures("one_thread")
@@ -120,7 +112,9 @@ def test_predict_shapes(name, data):
 @pytest.mark.parametrize("name", BASELINES)
 def test_loss_decreases_on_a_tiny_batch(name, data):
     torch.manual_seed(0)
-    model = _model(name, data).train()
+    # S-GAN's watched term is the variety loss alone, which starts at constant velocity's error
+    # with cv_residual: its original decoding shows the learning.
+    model = _model(name, data, **({"decoding": "displacement"} if name == "sgan" else {})).train()
     batch = data.split("train")[np.arange(32)]
     opt = torch.optim.Adam(model.parameters(), lr=3e-3)
     watch = "variety_m2" if name == "sgan" else "loss"  # S-GAN's total includes the adversarial game

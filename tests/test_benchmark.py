@@ -8,7 +8,7 @@ from granp.benchmark import CONFIG_ENV, format_markdown, model_config, run_bench
 from granp.cli import main
 from granp.errors import GranpError
 
-TINY_SLSTM = {"model": "slstm", "batch_size": 64, "max_epochs": 1, "options": {"embedding": 8, "social_embedding": 8, "hidden": 16}}
+TINY_SLSTM = {"model": "slstm", "batch_size": 64, "max_epochs": 1, "options": {"encoder_size": 8, "decoder_size": 16, "input_embedding": 8, "dyn_embedding": 8, "social_fc": 8}}
 
 
 pytestmark = pytest.mark.usefixtures("one_thread")
@@ -30,7 +30,7 @@ def bench(tiny_prepared, tiny_configs, tmp_path_factory):
 
 def test_config_lookup(tiny_configs, monkeypatch):
     cfg, path = model_config("slstm", 0.5, 3, tiny_configs)
-    assert path == tiny_configs / "slstm.yaml" and cfg.options["hidden"] == 16 and cfg.max_minutes == 0.5 and cfg.seed == 3
+    assert path == tiny_configs / "slstm.yaml" and cfg.options["decoder_size"] == 16 and cfg.max_minutes == 0.5 and cfg.seed == 3
     cfg, path = model_config("cslstm", 1.0, 0)  # the packaged paper configuration
     assert path.name == "cslstm.yaml" and cfg.lr == 1e-3 and cfg.max_epochs == 8 and cfg.options["pretrain_epochs"] == 5
     monkeypatch.setenv(CONFIG_ENV, str(tiny_configs))
@@ -48,7 +48,7 @@ def test_benchmark_writes_json_and_table(bench):
     summary = json.loads((bench / "benchmark.json").read_text())
     assert [r["model"] for r in summary["models"]] == ["cv", "slstm"]
     assert summary["max_minutes_per_model"] == 0.3 and summary["seed"] == 0
-    assert summary["train_configs"]["slstm"]["options"]["hidden"] == 16
+    assert summary["train_configs"]["slstm"]["options"]["decoder_size"] == 16
     for r in summary["models"]:
         assert len(r["rmse_m"]) == len(r["nll_nats_m"]) == len(r["coverage95"]) == 5 and r["inference_ms_per_1000"] > 0
     md = (bench / "benchmark.md").read_text()

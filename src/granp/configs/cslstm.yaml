@@ -13,3 +13,4 @@ options:
   conv1_filters: 64
   conv2_filters: 16
   pretrain_epochs: 5
+  decoding: cv_residual  # the original: absolute

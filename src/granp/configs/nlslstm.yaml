@@ -14,3 +14,4 @@ options:
   attention_dim: 64
   heads: 4
   pretrain_epochs: 5
+  decoding: cv_residual  # the original: absolute

@@ -15,3 +15,4 @@ options:
   noise_dim: 8
   best_k: 20
   eval_samples: 20
+  decoding: cv_residual  # the original: displacement

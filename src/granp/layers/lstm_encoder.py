@@ -1,12 +1,10 @@
-"""Per-vehicle LSTM encoders (weights shared over the target and its neighbours) and the
-Gaussian output head the LSTM baselines share."""
+"""Per-vehicle LSTM encoders (weights shared over the target and its neighbours); the Gaussian
+output head the baselines share is granp.models.decoding."""
 
 from __future__ import annotations
 
 import torch
 from torch import nn
-
-from granp.distributions import BivariateGaussian
 
 
 class TrackEncoder(nn.Module):
@@ -27,18 +25,6 @@ class TrackEncoder(nn.Module):
         lead, (t, d) = x.shape[:-2], x.shape[-2:]
         out, (h, _) = self.lstm(self.act(self.embed(x.reshape(-1, t, d))))
         return out.reshape(*lead, t, self.hidden), h[-1].reshape(*lead, self.hidden)
-
-
-RHO_MAX = 1 - 1e-4
-
-
-def bivariate_from_raw(raw: torch.Tensor, loc: torch.Tensor, scale: torch.Tensor, sigma_floor_m: float) -> BivariateGaussian:
-    """raw [..., 5] (mean x, mean y, log sigma x, log sigma y, rho before tanh), in units of
-    `scale` around `loc` (per axis, metres) -> a BivariateGaussian in metres."""
-    mean = loc + scale * raw[..., :2]
-    sigma = scale * torch.exp(raw[..., 2:4].clamp(-15.0, 8.0)) + sigma_floor_m
-    rho = RHO_MAX * torch.tanh(raw[..., 4])
-    return BivariateGaussian(mean, sigma, rho)
 
 
 def apply_valid(fn, x: torch.Tensor, mask: torch.Tensor):

@@ -3,7 +3,7 @@
 
 The decoder's input is the context vector and the manoeuvre's one-hot codes, repeated
 for every future step (as the original); each step's output is 5 raw numbers of a
-bivariate Gaussian (see granp.layers.lstm_encoder.bivariate_from_raw).
+bivariate Gaussian (see granp.models.decoding).
 """
 
 from __future__ import annotations

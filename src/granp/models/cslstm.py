@@ -18,8 +18,9 @@ original's NLL).
 
 Our choices: inputs are the (lat, lon) positions relative to the target at t, z-scored
 with the training split's history statistics (the original used raw feet); outputs
-are in units of the training split's future statistics (mean + std * raw, sigma = std *
-exp(raw) + `sigma_floor_m`); the lane of a neighbour comes from its lateral offset (no
+follow option `decoding` (granp.models.decoding: `absolute` is the original's, in units
+of the training split's pooled future statistics; the default `cv_residual` decodes
+around constant velocity; sigma = unit * exp(raw) + `sigma_floor_m`); the lane of a neighbour comes from its lateral offset (no
 lane ids in our batches); neighbours whose history is shorter than 3 s are kept with the
 prepared data's padding (the original dropped them); the manoeuvre losses are softmax
 cross-entropies (the original applied BCE to the softmax outputs). At 5 Hz the encoder
@@ -34,10 +35,11 @@ import torch
 import torch.nn.functional as F
 
 from granp.distributions import GaussianMixture
-from granp.layers.lstm_encoder import TrackEncoder, apply_valid, bivariate_from_raw
+from granp.layers.lstm_encoder import TrackEncoder, apply_valid
 from granp.layers.maneuver_decoder import ManeuverDecoder
 from granp.layers.social_pooling import LANE_WIDTH_M, ConvSocialPooling, social_tensor
 from granp.models.base import TrajectoryModel
+from granp.models.decoding import Decoding, check_decoding
 
 
 @dataclass
@@ -51,30 +53,40 @@ class CSLSTMOptions:
     lane_width_m: float = LANE_WIDTH_M  # lateral offset -> lane of the 13 x 3 grid
     pretrain_epochs: int = 5  # paper's code: 5 MSE epochs, then 3 NLL epochs (max_epochs 8 in the config)
     sigma_floor_m: float = 0.01
+    decoding: str = "cv_residual"  # absolute (the original) | displacement | cv_residual (granp.models.decoding)
+
+    def __post_init__(self):
+        check_decoding(self.decoding)
 
 
-class ManeuverLSTM(TrajectoryModel):
-    """What CS-LSTM and NLS-LSTM share: encoders, manoeuvre decoder, losses, prediction.
-    A subclass gives `social_dim` and `social(target_enc, grid)`."""
+class GridLSTM(TrajectoryModel):
+    """What CS-LSTM, NLS-LSTM and S-LSTM share: encoders, the lane grid, decoding; here with the
+    manoeuvre decoder, its losses and its mixture. A subclass gives `build_social` (setting
+    `social_dim`) and `social(target_enc, grid, occupied)`; S-LSTM also its own decoder."""
 
     def __init__(self, options, stats: dict, protocol):
         super().__init__()
         o = self.options = options
         self.fut_steps = protocol.fut_steps
-        for name in ("hist_mean", "hist_std", "fut_mean", "fut_std"):
+        for name in ("hist_mean", "hist_std"):
             self.register_buffer(name, torch.tensor(stats[name], dtype=torch.float32))
+        self.decoding = Decoding(o.decoding, stats, protocol)
         self.encoder = TrackEncoder(2, o.input_embedding, o.encoder_size)
         self.dyn_emb = torch.nn.Linear(o.encoder_size, o.dyn_embedding)
         self.act = torch.nn.LeakyReLU(0.1)
         self.build_social()
-        self.decoder = ManeuverDecoder(o.dyn_embedding + self.social_dim, o.decoder_size, self.fut_steps)
+        self.build_decoder(o.dyn_embedding + self.social_dim)
+
+    def build_decoder(self, context_dim: int) -> None:
+        self.decoder = ManeuverDecoder(context_dim, self.options.decoder_size, self.fut_steps)
 
     def build_social(self) -> None:
         o = self.options
         self.soc_pool = ConvSocialPooling(o.encoder_size, o.conv1_filters, o.conv2_filters)
         self.social_dim = self.soc_pool.out_dim
 
-    def social(self, target_enc: torch.Tensor, grid: torch.Tensor) -> torch.Tensor:
+    def social(self, target_enc: torch.Tensor, grid: torch.Tensor, occupied: torch.Tensor) -> torch.Tensor:
+        """grid [B, C, 13, 3] of neighbour encodings, occupied [B, 13, 3] (a neighbour in the cell)."""
         return self.soc_pool(grid)
 
     def context(self, batch: dict) -> torch.Tensor:
@@ -85,15 +97,19 @@ class ManeuverLSTM(TrajectoryModel):
         h_nbr = apply_valid(lambda x: self.encoder(x)[1], nbr, batch["nbr_mask"])  # [B, N, enc]
         rel = batch["nbr_hist"][:, :, -1, :2]  # relative to the target at t
         grid = social_tensor(h_nbr, rel, batch["nbr_mask"], self.options.lane_width_m)
-        return torch.cat([self.act(self.dyn_emb(h)), self.social(h, grid)], -1)
+        occupied = social_tensor(torch.ones_like(h_nbr[..., :1]), rel, batch["nbr_mask"], self.options.lane_width_m)[:, 0] > 0
+        return torch.cat([self.act(self.dyn_emb(h)), self.social(h, grid, occupied)], -1)
 
-    def gaussian(self, raw: torch.Tensor):
-        return bivariate_from_raw(raw, self.fut_mean, self.fut_std, self.options.sigma_floor_m)
+    def setup_training(self, train_split, seed: int) -> None:
+        self.decoding.fit(train_split, seed)
+
+    def gaussian(self, raw: torch.Tensor, batch: dict):
+        return self.decoding.gaussian(raw, batch["hist"], self.options.sigma_floor_m)
 
     def training_loss(self, batch: dict, epoch: int) -> dict:
         enc = self.context(batch)
         lat_logits, lon_logits = self.decoder.classify(enc)
-        pred = self.gaussian(self.decoder.decode(enc, batch["lat_label"], batch["lon_label"]))
+        pred = self.gaussian(self.decoder.decode(enc, batch["lat_label"], batch["lon_label"]), batch)
         fut = batch["fut"]
         mse = ((pred.mean - fut) ** 2).sum(-1).mean()
         ce = F.cross_entropy(lat_logits, batch["lat_label"]) + F.cross_entropy(lon_logits, batch["lon_label"])
@@ -107,9 +123,9 @@ class ManeuverLSTM(TrajectoryModel):
     def predict(self, batch: dict) -> GaussianMixture:
         enc = self.context(batch)
         lat_logits, lon_logits = self.decoder.classify(enc)
-        comps = self.gaussian(self.decoder.decode_all(enc))  # [B, 6, T, ...]
+        comps = self.gaussian(self.decoder.decode_all(enc), batch)  # [B, 6, T, ...]
         return GaussianMixture(ManeuverDecoder.weights(lat_logits, lon_logits), comps)
 
 
-class CSLSTM(ManeuverLSTM):
+class CSLSTM(GridLSTM):
     Options = CSLSTMOptions

@@ -20,15 +20,20 @@ def cv_extrapolation(hist: torch.Tensor, fut_steps: int, dt: float) -> torch.Ten
     return hist[:, -1, None, :2] + v[:, None, :] * (steps[None, :, None] * dt)
 
 
-def residual_cov(split, max_samples: int = 50_000, seed: int = 0) -> torch.Tensor:
-    """Covariance [T, 2, 2] of the constant-velocity residuals on (a sample of) a split."""
+def sample_batches(split, max_samples: int = 50_000, seed: int = 0, chunk: int = 8192):
+    """Batches (of `chunk`) of a seeded random sample of at most `max_samples` samples of a split:
+    what statistics fitted on the training split read."""
     rng = np.random.default_rng(seed)
     idx = np.sort(rng.choice(len(split), size=min(max_samples, len(split)), replace=False))
+    for start in range(0, len(idx), chunk):
+        yield split.batch(idx[start : start + chunk])
+
+
+def residual_cov(split, max_samples: int = 50_000, seed: int = 0) -> torch.Tensor:
+    """Covariance [T, 2, 2] of the constant-velocity residuals on (a sample of) a split."""
     proto = split.proto
-    res = []
-    for start in range(0, len(idx), 8192):
-        b = split.batch(idx[start : start + 8192])
-        res.append(b["fut"] - cv_extrapolation(b["hist"], proto.fut_steps, 1.0 / proto.rate_hz))
+    res = [b["fut"] - cv_extrapolation(b["hist"], proto.fut_steps, 1.0 / proto.rate_hz)
+           for b in sample_batches(split, max_samples, seed)]  # fmt: skip
     r = torch.cat(res).double()  # [S, T, 2]
     r = r - r.mean(0, keepdim=True)
     return (torch.einsum("stx,sty->txy", r, r) / max(len(r) - 1, 1)).float()

@@ -9,13 +9,16 @@ multi-head attention in which the target's own encoding is the query and every c
 local feature the keys and values, so that all cells, near or far, contribute directly
 with learnt weights (the non-local operation), whatever their distance.
 
-Our choices (the paper's text leaves them open or we could not confirm them): 64
+Our choices (the paper's text leaves them open or we could not confirm them): the
+attention is masked to the cells that hold a neighbour (an empty cell's local feature
+comes from its neighbouring cells and the bias, not from a vehicle), and a target with
+no neighbour in the grid gets a zero social vector; 64
 filters in the local 3x3 convolution, padded so each of the 39 cells keeps a feature;
 a learnt embedding of each cell's position added to its keys and values (attention is
 otherwise blind to where a cell is); 4 heads over a 64-dimensional attention space;
 the context for the decoder is the target's dynamics embedding (32) and the attention
 output (64). Sizes, grid, decoder, losses and training schedule as CS-LSTM
-(granp.models.cslstm), including its input/output normalisation and lane mapping.
+(granp.models.cslstm), including its input normalisation, `decoding` and lane mapping.
 """
 
 from __future__ import annotations
@@ -26,7 +29,8 @@ import torch
 from torch import nn
 
 from granp.layers.social_pooling import LANE_WIDTH_M, LANES, LON_CELLS
-from granp.models.cslstm import ManeuverLSTM
+from granp.models.cslstm import GridLSTM
+from granp.models.decoding import check_decoding
 
 
 @dataclass
@@ -41,9 +45,13 @@ class NLSLSTMOptions:
     lane_width_m: float = LANE_WIDTH_M
     pretrain_epochs: int = 5
     sigma_floor_m: float = 0.01
+    decoding: str = "cv_residual"  # absolute (the original) | displacement | cv_residual (granp.models.decoding)
+
+    def __post_init__(self):
+        check_decoding(self.decoding)
 
 
-class NLSLSTM(ManeuverLSTM):
+class NLSLSTM(GridLSTM):
     Options = NLSLSTMOptions
 
     def build_social(self) -> None:
@@ -57,8 +65,14 @@ class NLSLSTM(ManeuverLSTM):
         self.attention = nn.MultiheadAttention(o.attention_dim, o.heads, kdim=o.local_filters, vdim=o.local_filters, batch_first=True)
         self.social_dim = o.attention_dim
 
-    def social(self, target_enc: torch.Tensor, grid: torch.Tensor, return_attention: bool = False):
+    def social(self, target_enc: torch.Tensor, grid: torch.Tensor, occupied: torch.Tensor, return_attention: bool = False):
+        """Attention over the occupied cells only; a target without a neighbour in the grid gets zeros."""
         cells = self.act(self.local(grid)).flatten(2).transpose(1, 2) + self.cell_pos  # [B, 39, C]
-        out, weights = self.attention(self.query(target_enc)[:, None], cells, cells, need_weights=return_attention)
-        out = self.act(out[:, 0])
+        empty = ~occupied.flatten(1)  # [B, 39], lateral-minor as the cells
+        alone = empty.all(1)
+        # A fully masked row would give NaN; it is unmasked here and its output zeroed below.
+        empty = empty & ~alone[:, None]
+        out, weights = self.attention(self.query(target_enc)[:, None], cells, cells, key_padding_mask=empty,
+                                      need_weights=return_attention)  # fmt: skip
+        out = self.act(out[:, 0]).masked_fill(alone[:, None], 0.0)
         return (out, weights) if return_attention else out

@@ -13,8 +13,9 @@ def _models() -> dict:
     from granp.models.nlslstm import NLSLSTM
     from granp.models.sgan import SGAN
     from granp.models.slstm import SLSTM
+    from granp.models.slstm_ar import SLSTMAR
 
-    return {"granp": GRANP, "slstm": SLSTM, "cslstm": CSLSTM, "nlslstm": NLSLSTM, "sgan": SGAN}
+    return {"granp": GRANP, "slstm": SLSTM, "slstm_ar": SLSTMAR, "cslstm": CSLSTM, "nlslstm": NLSLSTM, "sgan": SGAN}
 
 
 def model_class(name: str):

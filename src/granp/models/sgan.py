@@ -40,6 +40,10 @@ time of K draws beside one.
 Our choices: displacements are z-scored with the training split's displacement
 statistics (computed in `setup_training`, stored as buffers); relative positions for
 pooling are divided by the half-length and half-width of the prepared grid; the
+decoder's outputs become positions by option `decoding` (granp.models.decoding:
+`displacement` is the original's, summed steps z-scored with the training futures' step
+statistics; the default `cv_residual` decodes around constant velocity), its first input
+is the history's last displacement and then its own raw output in every mode; the
 variety loss is the mean squared position error over the 25 future steps, in metres
 (the paper's ||Y - Y_k||; the code sums squared displacement errors); the adversarial
 terms use the first of the k futures; the discriminator's last layer has no ReLU (the
@@ -60,6 +64,7 @@ from torch import nn
 from granp.distributions import BivariateGaussian
 from granp.layers.lstm_encoder import TrackEncoder, apply_valid
 from granp.models.base import TrajectoryModel
+from granp.models.decoding import Decoding, check_decoding
 
 
 @dataclass
@@ -77,6 +82,10 @@ class SGANOptions:
     eval_samples: int = 20  # K for the fitted Gaussian and the min-of-K figures
     sample_seed: int = 0
     var_floor_m2: float = 1e-4
+    decoding: str = "cv_residual"  # displacement (the original) | absolute | cv_residual (granp.models.decoding)
+
+    def __post_init__(self):
+        check_decoding(self.decoding)
 
 
 def _mlp(dims: list[int], last_act: bool = True) -> nn.Sequential:
@@ -119,6 +128,7 @@ class SGAN(TrajectoryModel):
         self.register_buffer("disp_mean", torch.zeros(2))
         self.register_buffer("disp_std", torch.ones(2))
         self.register_buffer("rel_scale", torch.tensor([protocol.half_width_m, protocol.half_length_m]), persistent=False)
+        self.decoding = Decoding(o.decoding, stats, protocol)
         # generator
         self.encoder = TrackEncoder(2, o.embedding, o.encoder_hidden, nn.Identity())
         self.pool_emb = nn.Linear(2, o.embedding)
@@ -138,6 +148,7 @@ class SGAN(TrajectoryModel):
         d = (track[:, 1:] - track[:, :-1]).reshape(-1, 2).double()
         self.disp_mean.copy_(d.mean(0).float())
         self.disp_std.copy_(d.std(0).clamp_min(1e-3).float())
+        self.decoding.fit(train_split, seed)
 
     def training_loss(self, batch: dict, epoch: int) -> dict:
         t = self.loss_terms(batch)
@@ -210,9 +221,8 @@ class SGAN(TrajectoryModel):
             h, state = self.decoder(self.dec_emb(disp)[:, None], state)
             disp = self.hidden2disp(h[:, 0])
             out.append(disp)
-        d = torch.stack(out, 1) * self.disp_std + self.disp_mean  # [k*B, T, 2] metres
-        pos = hist[:, -1].repeat(k, 1)[:, None] + d.cumsum(1)
-        return pos.reshape(k, b, self.fut_steps, 2)
+        raw = torch.stack(out, 1).reshape(k, b, self.fut_steps, 2).transpose(0, 1)  # [B, k, T, 2]
+        return self.decoding.positions(raw, batch["hist"]).transpose(0, 1)
 
     def fit_gaussian(self, samples: torch.Tensor) -> FittedGaussian:
         k = len(samples)

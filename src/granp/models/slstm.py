@@ -1,30 +1,17 @@
-"""S-LSTM: Social LSTM (Alahi, Goel, Ramanathan, Robicquet, Fei-Fei & Savarese, CVPR 2016).
+"""S-LSTM as Table I compares it: the LSTM encoder-decoder with fully connected social pooling
+(Alahi et al.'s social pooling in the encoder-decoder of Deo & Trivedi, CVPR Workshops 2018,
+their "S-LSTM" baseline; Alahi's own autoregressive model is `slstm_ar`).
 
-Follows the paper: one LSTM (hidden 128) per vehicle, weights shared over the target
-and its neighbours; each step's input is a 64-dimensional ReLU embedding of the
-vehicle's position and a 64-dimensional ReLU embedding of the social tensor, the sum
-of the neighbours' hidden states from the previous step in the cells of a grid around
-the vehicle's current position; the same LSTM carries on over the future, one bivariate
-Gaussian of the position per step from its hidden state, fed its own prediction as the
-next input; Gaussian NLL loss. Paper: learning rate 3e-3 (RMSprop; the harness uses
-Adam), embeddings 64, hidden 128 (granp/configs/slstm.yaml).
+CS-LSTM's pipeline (granp.models.cslstm) with two changes, which are what the CS-LSTM paper
+varies: the 13 x 3 x 64 social tensor of neighbour encodings is flattened and pooled by one
+fully connected layer (leaky ReLU 0.1) instead of the convolutions, and the decoder is
+uni-modal (no manoeuvre classes): an LSTM (128) fed the context at every future step, one
+bivariate Gaussian per step. Training as the original's uni-modal mode: MSE for the first
+`pretrain_epochs` epochs, then NLL.
 
-Our choices:
-- pooling grid: CS-LSTM's 13 x 3 lane grid (15 ft cells over +-90 ft, lanes from the
-  lateral offset; granp.layers.social_pooling) around the target's position at every
-  history step, rather than the paper's pedestrian grid in pixels: on a highway the
-  lane structure is the spatial unit, and it is the grid under which Deo & Trivedi
-  compare S-LSTM with CS-LSTM;
-- only the target pools: the neighbours' LSTMs (the same weights) see a zero social
-  input, since their own neighbours are not in the batch;
-- over the future the neighbours' states and positions are unknown, so the target's
-  social input stays at its value at t (the paper predicts all agents jointly);
-- the predicted mean is fed back during training too (the paper trains on observed
-  positions), so each step's Gaussian is the marginal predictive distribution that
-  the NLL evaluates, not a one-step-ahead one;
-- inputs are (lat, lon) relative to the target at t, z-scored with the history
-  statistics; outputs in units of the future statistics (mean + std * raw, sigma =
-  std * exp(raw) + `sigma_floor_m`); padded neighbour steps are left out of pooling.
+Our choices: the fully connected layer's width (`social_fc`, 80) is the convolutional
+pooling's output size, so the two models differ in the pooling alone; the rest (sizes,
+input normalisation, lane mapping, `decoding`) as CS-LSTM.
 """
 
 from __future__ import annotations
@@ -35,77 +22,65 @@ import torch
 from torch import nn
 
 from granp.distributions import BivariateGaussian
-from granp.layers.lstm_encoder import apply_valid, bivariate_from_raw
-from granp.layers.social_pooling import LANE_WIDTH_M, LANES, LON_CELLS, lane_grid_index, scatter_grid
-from granp.models.base import TrajectoryModel
+from granp.layers.social_pooling import LANE_WIDTH_M, LANES, LON_CELLS
+from granp.models.cslstm import GridLSTM
+from granp.models.decoding import check_decoding
 
 
 @dataclass
 class SLSTMOptions:
-    embedding: int = 64  # paper: 64 for the spatial coordinates
-    social_embedding: int = 64  # embedding of the social tensor (paper: 64 with the coordinates')
-    hidden: int = 128  # paper: 128
+    encoder_size: int = 64  # CS-LSTM's: 64
+    decoder_size: int = 128  # CS-LSTM's: 128
+    input_embedding: int = 32
+    dyn_embedding: int = 32
+    social_fc: int = 80  # width of the fully connected social pooling (CS-LSTM's pooled size)
     lane_width_m: float = LANE_WIDTH_M
+    pretrain_epochs: int = 5
     sigma_floor_m: float = 0.01
+    decoding: str = "cv_residual"  # absolute (the original) | displacement | cv_residual (granp.models.decoding)
+
+    def __post_init__(self):
+        check_decoding(self.decoding)
 
 
-class SLSTM(TrajectoryModel):
+class UnimodalDecoder(nn.Module):
+    """The context repeated at every future step through an LSTM: raw [B, T, 5]."""
+
+    def __init__(self, context_dim: int, hidden: int, fut_steps: int):
+        super().__init__()
+        self.fut_steps = fut_steps
+        self.lstm = nn.LSTM(context_dim, hidden, batch_first=True)
+        self.op = nn.Linear(hidden, 5)
+
+    def forward(self, enc: torch.Tensor) -> torch.Tensor:
+        h, _ = self.lstm(enc[:, None, :].expand(-1, self.fut_steps, -1))
+        return self.op(h)
+
+
+class SLSTM(GridLSTM):
     Options = SLSTMOptions
 
-    def __init__(self, options: SLSTMOptions, stats: dict, protocol):
-        super().__init__()
-        o = self.options = options
-        self.fut_steps = protocol.fut_steps
-        for name in ("hist_mean", "hist_std", "fut_mean", "fut_std"):
-            self.register_buffer(name, torch.tensor(stats[name], dtype=torch.float32))
-        self.pos_emb = nn.Linear(2, o.embedding)
-        self.soc_emb = nn.Linear(LON_CELLS * LANES * o.hidden, o.social_embedding)
-        self.relu = nn.ReLU()
-        # One LSTM for every vehicle: all neighbour steps in one call, the target step by step.
-        self.lstm = nn.LSTM(o.embedding + o.social_embedding, o.hidden, batch_first=True)
-        self.out = nn.Linear(o.hidden, 5)
+    def build_social(self) -> None:
+        o = self.options
+        self.soc_fc = nn.Linear(o.encoder_size * LON_CELLS * LANES, o.social_fc)
+        self.social_dim = o.social_fc
 
-    def _step(self, x: torch.Tensor, state: tuple[torch.Tensor, torch.Tensor]):
-        out, state = self.lstm(x[:, None], state)
-        return out[:, 0], state
+    def social(self, target_enc: torch.Tensor, grid: torch.Tensor, occupied: torch.Tensor) -> torch.Tensor:
+        return self.act(self.soc_fc(grid.flatten(1)))
 
-    def _embed_pos(self, pos: torch.Tensor) -> torch.Tensor:
-        return self.relu(self.pos_emb((pos - self.hist_mean[:2]) / self.hist_std[:2]))
-
-    def _social(self, h_nbr: torch.Tensor, rel: torch.Tensor, valid: torch.Tensor) -> torch.Tensor:
-        """h_nbr [B, N, H], rel [B, N, 2], valid [B, N] -> social embedding [B, social_embedding]."""
-        idx, inside = lane_grid_index(rel, self.options.lane_width_m)
-        return self.relu(self.soc_emb(scatter_grid(h_nbr, idx, valid & inside).flatten(1)))
+    def build_decoder(self, context_dim: int) -> None:
+        self.decoder = UnimodalDecoder(context_dim, self.options.decoder_size, self.fut_steps)
 
     def forward(self, batch: dict) -> BivariateGaussian:
-        hist, nbr = batch["hist"][..., :2], batch["nbr_hist"][..., :2]
-        b, n, t = nbr.shape[:3]
-        o = self.options
-        # Neighbours: the shared LSTM with a zero social input, all steps in one call.
-        x_nbr = torch.cat([self._embed_pos(nbr), nbr.new_zeros(b, n, t, o.social_embedding)], -1)
-        h_nbr = apply_valid(lambda x: self.lstm(x)[0], x_nbr, batch["nbr_mask"])  # [B, N, T, H]
-        step_ok = batch["nbr_step_mask"] & batch["nbr_mask"][..., None]
-        state = (hist.new_zeros(1, b, o.hidden), hist.new_zeros(1, b, o.hidden))
-        social = hist.new_zeros(b, o.social_embedding)
-        for s in range(t):
-            if s > 0:  # neighbours' states after step s - 1 at their positions at step s
-                social = self._social(h_nbr[:, :, s - 1], nbr[:, :, s] - hist[:, None, s], step_ok[:, :, s])
-            _, state = self._step(torch.cat([self._embed_pos(hist[:, s]), social], -1), state)
-        # The future: the social input held at t (neighbours' states at t, positions at t).
-        social = self._social(h_nbr[:, :, -1], nbr[:, :, -1] - hist[:, None, -1], step_ok[:, :, -1])
-        pos, raws = hist[:, -1], []
-        for _ in range(self.fut_steps):
-            h, state = self._step(torch.cat([self._embed_pos(pos), social], -1), state)
-            raw = self.out(h)
-            raws.append(raw)
-            pos = self.fut_mean + self.fut_std * raw[:, :2]
-        return bivariate_from_raw(torch.stack(raws, 1), self.fut_mean, self.fut_std, o.sigma_floor_m)
+        return self.gaussian(self.decoder(self.context(batch)), batch)
 
     def training_loss(self, batch: dict, epoch: int) -> dict:
-        pred = self(batch)
-        nll = pred.nll(batch["fut"]).mean()
-        rmse = ((pred.mean - batch["fut"]) ** 2).sum(-1).mean().sqrt()
-        return {"loss": nll, "nll_nats": nll.detach(), "rmse_m": rmse.detach()}
+        pred, fut = self(batch), batch["fut"]
+        mse = ((pred.mean - fut) ** 2).sum(-1).mean()
+        nll = pred.nll(fut).mean()
+        pretrain = epoch < self.options.pretrain_epochs
+        return {"loss": mse if pretrain else nll, "mse_m2": mse.detach(), "nll_nats": nll.detach(),
+                "pretrain": torch.tensor(float(pretrain))}  # fmt: skip
 
     @torch.no_grad()
     def predict(self, batch: dict) -> BivariateGaussian:
