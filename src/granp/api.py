@@ -32,16 +32,24 @@ class Predictor:
         self.protocol = Protocol(**module.hparams.protocol)
 
     @classmethod
-    def load(cls, ckpt: str | Path) -> "Predictor":
+    def load(cls, ckpt: str | Path, device: str | None = None) -> "Predictor":
+        """`device`: where the model runs (auto, the default: cuda if this machine has one, else cpu)."""
         from granp.runs import load_checkpoint
 
-        return cls(load_checkpoint(ckpt))
+        return cls(load_checkpoint(ckpt, device=device or "auto"))
+
+    @property
+    def device(self) -> torch.device:
+        return self.module.device
 
     @torch.no_grad()
     def predict(self, batch: dict) -> tuple[torch.Tensor, torch.Tensor]:
-        """Mean [B, 25, 2] and covariance [B, 25, 2, 2] in the travel frame (lat, lon), relative to the target at t."""
-        g = self.module.model.predict(batch)
-        return g.mean, g.cov
+        """Mean [B, 25, 2] and covariance [B, 25, 2, 2] in the travel frame (lat, lon), relative to the target at t;
+        computed on the model's device, returned on the CPU."""
+        from lightning.fabric.utilities.apply_func import move_data_to_device
+
+        g = self.module.model.predict(move_data_to_device(batch, self.device))
+        return g.mean.cpu(), g.cov.cpu()
 
     def predict_prepared(self, data: str | Path, split: str = "test", indices=None, batch_size: int = 1024) -> dict:
         """Predictions for prepared samples, with their ids (recording, vehicle, frame)."""

@@ -40,7 +40,7 @@ PACKAGED_CONFIGS = Path(granp.__file__).resolve().parent / "configs"
 # Keys of every evaluation (granp.evaluate.evaluate); anything else is a model's extra figure.
 STANDARD_KEYS = {
     "model", "split", "n_samples", "horizons_s", "rmse_m", "nll_nats_m", "nll_nats_ft", "coverage95",
-    "agent", "by_maneuver", "checkpoint", "inference_ms_per_1000", "note", "data_sha256", "seed",
+    "agent", "by_maneuver", "checkpoint", "inference_ms_per_1000", "note", "data_sha256", "seed", "device",
 }  # fmt: skip
 EXTRA_LABELS = {
     "nll_zsamples_nats_m": "NLL of the mixture over z samples (nats, m)",
@@ -56,11 +56,13 @@ EXTRA_LABELS = {
 DASH = "—"
 
 
-def model_config(name: str, max_minutes: float | None, seed: int, configs: str | Path | None = None) -> tuple[TrainConfig, Path | None]:
-    """The training configuration of `name` and the YAML file it came from (None: defaults)."""
+def model_config(name: str, max_minutes: float | None, seed: int, configs: str | Path | None = None,
+                 trainer: dict | None = None) -> tuple[TrainConfig, Path | None]:  # fmt: skip
+    """The training configuration of `name` and the YAML file it came from (None: defaults);
+    `trainer` (hardware options, see granp.config.TRAINER_KEYS) overrides the file's."""
     folders = [Path(f) for f in (configs, os.environ.get(CONFIG_ENV)) if f] + [PACKAGED_CONFIGS]
     path = next((f / f"{name}.yaml" for f in folders if (f / f"{name}.yaml").exists()), None)
-    cfg = TrainConfig.load(path, max_minutes=max_minutes, seed=seed, model=None if path else name)
+    cfg = TrainConfig.load(path, max_minutes=max_minutes, seed=seed, model=None if path else name, **(trainer or {}))
     if cfg.model != name:
         raise GranpError(f"{path}: a configuration of model '{cfg.model}', not '{name}'")
     return cfg, path
@@ -84,7 +86,8 @@ def trained_checkpoint(data: str | Path, run: Path, cfg: TrainConfig, data_sha25
 
 
 def run_benchmark(data, models: list[str], out, max_minutes_per_model: float = 20.0, seed: int = 0,
-                  ckpt_dir: str | None = None, *, configs: str | Path | None = None, log=print) -> Path:  # fmt: skip
+                  ckpt_dir: str | None = None, *, configs: str | Path | None = None, trainer: dict | None = None,
+                  log=print) -> Path:  # fmt: skip
     """Train or load, evaluate and tabulate `models`; returns `out`. See the module's docstring."""
     from granp.evaluate import evaluate
     from granp.models.registry import model_class
@@ -99,8 +102,13 @@ def run_benchmark(data, models: list[str], out, max_minutes_per_model: float = 2
     from granp.datasets.prepared import PreparedData
 
     data_sha256 = PreparedData(data).sha256
-    configs_of = {name: model_config(name, max_minutes_per_model, seed, configs) for name in models
+    configs_of = {name: model_config(name, max_minutes_per_model, seed, configs, trainer) for name in models
                   if name != "cv" and ckpt_dir is None}  # fmt: skip
+    if configs_of:
+        from granp.training.train import check_hardware
+
+        for cfg, _ in configs_of.values():
+            check_hardware(cfg)  # before the first run is trained
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     results, train_configs = [], {}

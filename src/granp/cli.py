@@ -114,7 +114,7 @@ def cmd_train(args: argparse.Namespace) -> None:
     from granp.training.train import train
 
     cfg = TrainConfig.load(args.config, max_epochs=args.max_epochs, max_steps=args.max_steps, max_minutes=args.max_minutes,
-                           seed=args.seed, checkpoint_every_n_steps=args.checkpoint_every)  # fmt: skip
+                           seed=args.seed, checkpoint_every_n_steps=args.checkpoint_every, **_trainer_options(args))  # fmt: skip
     if args.init:
         from granp.training.init import init_config
 
@@ -126,7 +126,8 @@ def cmd_train(args: argparse.Namespace) -> None:
 def cmd_evaluate(args: argparse.Namespace) -> None:
     from granp.evaluate import evaluate, format_table, write_json
 
-    result = evaluate(args.model, args.data, args.split, args.ckpt, seed=args.seed, ablate=args.ablate)
+    result = evaluate(args.model, args.data, args.split, args.ckpt, seed=args.seed, ablate=args.ablate,
+                      device=args.device, progress=not args.quiet)  # fmt: skip
     ablated = f", ablated: {args.ablate}" if args.ablate else ""
     print(f"{args.model} on the {args.split} split ({result['n_samples']} samples{ablated}), per-sample averaging:")
     print(format_table([result]))
@@ -146,7 +147,8 @@ def cmd_benchmark(args: argparse.Namespace) -> None:
     from granp.benchmark import run_benchmark
 
     models = [m.strip() for m in args.models.split(",") if m.strip()]
-    out = run_benchmark(args.data, models, args.out, args.max_minutes_per_model, args.seed, args.ckpt_dir)
+    out = run_benchmark(args.data, models, args.out, args.max_minutes_per_model, args.seed, args.ckpt_dir,
+                        trainer=_trainer_options(args))  # fmt: skip
     print(f"wrote {out / 'benchmark.json'} and {out / 'benchmark.md'}")
 
 
@@ -203,10 +205,31 @@ def cmd_sweep(args: argparse.Namespace) -> None:
 
     from granp.sweep import run_sweep, sweep_figure
 
-    sweep = run_sweep(args.data, args.hidden, args.heads, args.out, args.max_minutes_per_run, args.seed)
+    sweep = run_sweep(args.data, args.hidden, args.heads, args.out, args.max_minutes_per_run, args.seed,
+                      trainer=_trainer_options(args))  # fmt: skip
     for path in sweep_figure(sweep, Path(args.out) / "sweep"):
         print(f"wrote {path}")
     print(f"wrote {Path(args.out) / 'sweep.json'}")
+
+
+def _add_trainer_arguments(p: argparse.ArgumentParser) -> None:
+    """Lightning's hardware options; each overrides the config's (a YAML `trainer:` section or top-level key)."""
+    g = p.add_argument_group("hardware (Lightning's Trainer options; default: the config's, else as named)")
+    g.add_argument("--accelerator", default=None, help="cpu, gpu, cuda, mps, tpu or auto (default auto)")
+    g.add_argument("--devices", default=None, help="number of devices, -1 (all) or indices such as 0,1 (default auto)")
+    g.add_argument("--strategy", default=None, help="auto, ddp, ddp_spawn, fsdp, ... (default auto)")
+    g.add_argument("--precision", default=None, help="32-true, 16-mixed, bf16-mixed, 64-true, ... (default 32-true)")
+    g.add_argument("--num-workers", type=int, default=None, help="data-loader worker processes (default 0)")
+    g.add_argument("--deterministic", action=argparse.BooleanOptionalAction, default=None,
+                   help="deterministic algorithms (default on; --no-deterministic may be faster on a GPU)")  # fmt: skip
+    g.add_argument("--logger", default=None,
+                   help="training curves in RUN_DIR/logs: CSV (default) or TensorBoard (pip install 'granp[tensorboard]')")  # fmt: skip
+
+
+def _trainer_options(args: argparse.Namespace) -> dict:
+    from granp.config import TRAINER_KEYS
+
+    return {k: getattr(args, k) for k in TRAINER_KEYS if getattr(args, k) is not None}
 
 
 class _Parser(argparse.ArgumentParser):
@@ -354,6 +377,7 @@ def build_parser() -> argparse.ArgumentParser:
         "starts fresh",
     )
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    _add_trainer_arguments(p)
     p.set_defaults(func=cmd_train)
 
     p = sub.add_parser(
@@ -371,6 +395,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--ablate", default=None, choices=("deterministic", "latent", "context"),
                    help="GRANP: replace r* (deterministic) or z (latent) by its average over the split's scenes, or take "
                    "each scene's context from another scene (context: the same recording 60 s away)")  # fmt: skip
+    p.add_argument("--device", default="auto", help="where a trained model runs: auto (cuda if there is a GPU, else cpu), cpu, cuda, cuda:1, ...")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_evaluate)
 
     p = sub.add_parser(
@@ -401,6 +427,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--max-minutes-per-model", type=_positive_float, default=20.0, help="training budget per model (default 20)")
     p.add_argument("--seed", type=_seed, default=0, help="random seed (default 0)")
     p.add_argument("--ckpt-dir", default=None, help="load NAME.ckpt from this folder instead of training")
+    _add_trainer_arguments(p)
     p.set_defaults(func=cmd_benchmark)
 
     p = sub.add_parser(
@@ -446,6 +473,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", required=True, help="output folder")
     p.add_argument("--max-minutes-per-run", type=_positive_float, default=10.0, help="training budget per run (default 10)")
     p.add_argument("--seed", type=_seed, default=0, help="random seed (default 0)")
+    _add_trainer_arguments(p)
     p.set_defaults(func=cmd_sweep)
     return parser
 

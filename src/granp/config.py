@@ -33,10 +33,14 @@ class TrainConfig:
     checkpoint_every_n_steps: int = 200  # resume point (checkpoints/last.ckpt), besides every epoch's end
     grad_clip: float = 5.0
     init: str | None = None  # checkpoint whose weights start the run (granp train --init; see training/init.py)
-    # hardware (Lightning's options)
+    # hardware: Lightning's Trainer options (also from a `trainer:` section; see TRAINER_KEYS)
     accelerator: str = "auto"
     devices: str | int = "auto"
+    strategy: str = "auto"
+    precision: str | int = "32-true"
+    deterministic: bool = True
     num_workers: int = 0
+    logger: str = "csv"  # training curves in RUN_DIR/logs: csv, or tensorboard (the optional extra granp[tensorboard])
     options: dict = field(default_factory=dict)
 
     def __post_init__(self):
@@ -56,6 +60,7 @@ class TrainConfig:
         ):
             if not ok:
                 raise GranpError(f"option '{name}': must be {need}, got {getattr(self, name)!r}")
+        check_trainer_options(self)
         if not isinstance(self.options, dict):
             raise GranpError(f"option 'options': expected a mapping of the model's options, got {self.options!r}")
         # Resolve the model's options now, so the saved config lists every value used.
@@ -74,7 +79,7 @@ class TrainConfig:
                 raise GranpError(f"{path}: not valid YAML ({' '.join(str(exc).split())})") from None
             if not isinstance(loaded, dict):
                 raise GranpError(f"{path}: expected a mapping of option: value")
-            values.update(loaded)
+            values.update(_flatten_trainer(loaded, path))
         values.update({k: v for k, v in overrides.items() if v is not None})
         if options:
             values["options"] = {**values.get("options", {}), **options}
@@ -99,6 +104,62 @@ class TrainConfig:
 
         with atomic_path(path) as tmp:
             tmp.write_text(yaml.safe_dump(self.to_dict(), sort_keys=False))
+
+
+# Options that go to Lightning's Trainer (and the data loaders); a YAML file may group them under `trainer:`.
+TRAINER_KEYS = ("accelerator", "devices", "strategy", "precision", "deterministic", "num_workers", "logger")
+LOGGERS = ("csv", "tensorboard")
+
+
+def _flatten_trainer(loaded: dict, path: Path) -> dict:
+    """A config file's mapping with its `trainer:` section merged into the top level."""
+    if "trainer" not in loaded:
+        return loaded
+    values, section = dict(loaded), loaded["trainer"]
+    del values["trainer"]
+    if not isinstance(section, dict):
+        raise GranpError(f"{path}: option 'trainer': expected a mapping of {', '.join(TRAINER_KEYS)}, got {section!r}")
+    for key in section:
+        if key not in TRAINER_KEYS:
+            raise GranpError(f"{path}: unknown option 'trainer.{key}' (known: {', '.join(TRAINER_KEYS)})")
+        if key in values:
+            raise GranpError(f"{path}: option '{key}' is given both at the top level and under 'trainer:'")
+    return {**values, **section}
+
+
+def check_trainer_options(cfg) -> None:
+    """Names Lightning knows, checked here so a bad value fails before anything is written.
+
+    Whether the machine has the accelerator, or the strategy fits it, is Lightning's to
+    say when the Trainer is built (granp.training.train.make_trainer), also before writing.
+    """
+    import typing
+
+    from lightning.fabric.connector import _PRECISION_INPUT_STR, _PRECISION_INPUT_STR_ALIAS
+    from lightning.pytorch.accelerators import AcceleratorRegistry
+    from lightning.pytorch.strategies import StrategyRegistry
+
+    def one_of(name: str, value, allowed) -> None:
+        if value not in allowed:
+            raise GranpError(f"option '{name}': unknown value {value!r} (expected one of {', '.join(allowed)})")
+
+    one_of("logger", cfg.logger, LOGGERS)
+    one_of("accelerator", cfg.accelerator, ["auto", "gpu", *sorted(AcceleratorRegistry.available_accelerators())])
+    one_of("strategy", cfg.strategy, ["auto", *StrategyRegistry.available_strategies()])
+    cfg.precision = str(cfg.precision)  # YAML and Lightning's docs write 32, 16 as numbers
+    one_of("precision", cfg.precision, [*typing.get_args(_PRECISION_INPUT_STR_ALIAS), *typing.get_args(_PRECISION_INPUT_STR)])
+    devices = cfg.devices
+    if isinstance(devices, str) and devices != "auto":
+        try:  # "2" (a count), "0,1" (device indices) or "-1" (all)
+            parts = [int(v) for v in devices.split(",") if v.strip()]
+        except ValueError:
+            parts = []
+        if not parts or (len(parts) == 1 and parts[0] < -1) or (len(parts) > 1 and min(parts) < 0):
+            raise GranpError(f"option 'devices': expected auto, a number of devices, -1 (all) or indices such as 0,1, got {devices!r}")
+        if "," not in devices:
+            cfg.devices = parts[0]
+    if isinstance(cfg.devices, int) and (cfg.devices == 0 or cfg.devices < -1):
+        raise GranpError(f"option 'devices': must be at least 1 or -1 (all), got {cfg.devices}")
 
 
 def _matches(value, annotation: str):

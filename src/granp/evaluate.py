@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import sys
 import time
 from pathlib import Path
 
@@ -15,13 +16,22 @@ from granp.errors import GranpError
 from granp.metrics.trajectory import HORIZONS_S, TrajectoryMetrics
 from granp.models.cv import ConstantVelocity
 from granp.models.registry import model_class
-from granp.runs import load_checkpoint
+from granp.runs import load_checkpoint, resolve_device
+
+
+def _batches(loader, progress: bool, desc: str):
+    """The loader, with a progress bar on stderr when asked and stderr is a terminal."""
+    from tqdm import tqdm
+
+    return tqdm(loader, desc=desc, unit="batch", file=sys.stderr, leave=False, disable=None if progress else True)
 
 
 def evaluate(model: str, data: str | Path, split: str = "test", ckpt: str | Path | None = None,
-             batch_size: int = 512, seed: int = 0, ablate: str | None = None) -> dict:  # fmt: skip
+             batch_size: int = 512, seed: int = 0, ablate: str | None = None, device: str | None = None,
+             progress: bool = False) -> dict:  # fmt: skip
     """Metrics of `model` on `split`; `ablate` (GRANP: deterministic, latent or context) knocks out one
-    part of the neural process (see GRANP.set_ablation)."""
+    part of the neural process (see GRANP.set_ablation). `device`: where a trained model runs
+    (auto: cuda if this machine has one, else cpu; constant velocity always runs on the CPU)."""
     if model != "cv":
         model_class(model)  # fails clearly on an unknown name
     prepared = PreparedData(data)
@@ -35,14 +45,15 @@ def evaluate(model: str, data: str | Path, split: str = "test", ckpt: str | Path
     if model == "cv":
         predictor = ConstantVelocity.fit(prepared.split("train"), seed=seed)
         t0 = time.perf_counter()
-        for batch in loader:
+        for batch in _batches(loader, progress, f"{model}, {split}"):
             metrics.update(predictor.predict(batch), batch["fut"], batch)
         elapsed = time.perf_counter() - t0
         extra["note"] = "constant velocity from the last history step; Gaussian spread per horizon fitted on the training split"
     else:
         if ckpt is None:
             raise GranpError(f"--ckpt is required for --model {model}")
-        module = load_checkpoint(ckpt, model)
+        where = resolve_device(device)
+        module = load_checkpoint(ckpt, model, device=where)
         check_protocol(prepared.protocol, Protocol(**module.hparams.protocol), Path(data) / "summary.json")
         net = module.model
         if ablate is not None:
@@ -53,16 +64,22 @@ def evaluate(model: str, data: str | Path, split: str = "test", ckpt: str | Path
         # A model may add its own figures (GRANP: the z-sampled NLL) through an accumulator.
         extras = net.evaluation_extras(prepared.protocol, seed) if hasattr(net, "evaluation_extras") else None
         elapsed = 0.0
-        for batch in loader:
+        from lightning.fabric.utilities.apply_func import move_data_to_device
+
+        for batch in _batches(loader, progress, f"{model}, {split}"):
+            batch = move_data_to_device(batch, where)
             t0 = time.perf_counter()
-            pred = net.predict(batch)
+            with torch.no_grad():
+                pred = net.predict(batch)
+            if where.type == "cuda":
+                torch.cuda.synchronize(where)  # the kernels have run when the clock stops
             elapsed += time.perf_counter() - t0
             metrics.update(pred, batch["fut"], batch)
             if extras is not None:
                 extras.update(batch)
         if extras is not None:
             extra.update(extras.compute())
-        extra["checkpoint"] = str(ckpt)
+        extra["checkpoint"], extra["device"] = str(ckpt), str(where)
     result = {"model": model, "split": split, "n_samples": len(ds), "horizons_s": HORIZONS_S, **metrics.compute(), **extra}
     result["inference_ms_per_1000"] = round(1000 * elapsed / len(ds) * 1000, 2)
     result["data_sha256"], result["seed"] = prepared.sha256, seed  # what a reuse of this result is checked against

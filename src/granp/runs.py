@@ -62,8 +62,25 @@ def checkpoint_model(path: str | Path) -> str:
     return str(read_checkpoint(path)["hyper_parameters"]["config"].get("model"))
 
 
-def load_checkpoint(path: str | Path, model: str | None = None, needs: str | None = None):
-    """The LitModel of a checkpoint, on the CPU, in eval mode.
+def resolve_device(device: str | None = None):
+    """A torch.device: "auto" (or None) is cuda when this machine has a GPU, else cpu."""
+    import torch
+
+    if device in (None, "auto"):
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    try:
+        resolved = torch.device(device)
+    except (RuntimeError, TypeError) as exc:
+        raise GranpError(f"device '{device}': not a device name such as cpu, cuda, cuda:1 ({' '.join(str(exc).split())[:120]})") from None
+    if resolved.type == "cuda" and not torch.cuda.is_available():
+        raise GranpError(f"device '{device}': this machine has no CUDA GPU (use cpu or auto)")
+    if resolved.type == "cuda" and resolved.index is not None and resolved.index >= torch.cuda.device_count():
+        raise GranpError(f"device '{device}': this machine has {torch.cuda.device_count()} CUDA GPU(s)")
+    return resolved
+
+
+def load_checkpoint(path: str | Path, model: str | None = None, needs: str | None = None, device: str | None = "cpu"):
+    """The LitModel of a checkpoint, on `device` (see resolve_device; default the CPU), in eval mode.
 
     `model` refuses a checkpoint of another model; `needs` (a method name, e.g.
     "attention") refuses a model that lacks that ability. Both with one line naming the file.
@@ -91,7 +108,7 @@ def load_checkpoint(path: str | Path, model: str | None = None, needs: str | Non
     except (RuntimeError, KeyError, TypeError, ValueError) as exc:
         raise GranpError(f"{path}: does not fit a {kind} model ({' '.join(str(exc).split())[:160]})") from None
     module.eval()
-    return module
+    return module.to(resolve_device(device))
 
 
 # -- run folders ------------------------------------------------------------------------------
@@ -113,8 +130,8 @@ def run_info(out: str | Path) -> dict | None:
 
 # How long to train: a resumed run may change it (a finished run is reused only with the same).
 BUDGET_KEYS = ("max_epochs", "max_steps", "max_minutes")
-# How often to save: changes nothing that is trained.
-SAVING_KEYS = ("checkpoint_every_n_steps",)
+# How often to save and where the curves go: changes nothing that is trained.
+SAVING_KEYS = ("checkpoint_every_n_steps", "logger")
 
 
 def _differences(out: Path, cfg, ignore: tuple[str, ...]) -> list[str]:

@@ -18,24 +18,27 @@ def run_name(hidden: int, heads: int) -> str:
 
 
 def run_sweep(data: str | Path, hidden: list[int], heads: list[int], out: str | Path, max_minutes_per_run: float,
-              seed: int = 0, log=print) -> dict:  # fmt: skip
-    """Train and evaluate every combination with the same budget and seed; finished runs are kept."""
+              seed: int = 0, log=print, trainer: dict | None = None) -> dict:  # fmt: skip
+    """Train and evaluate every combination with the same budget and seed; finished runs are kept.
+    `trainer`: hardware options (granp.config.TRAINER_KEYS) for every run."""
     from granp.datasets.prepared import PreparedData
     from granp.evaluate import evaluate, write_json
     from granp.runs import finished_checkpoint, resume_checkpoint
-    from granp.training.train import train
+    from granp.training.train import check_hardware, train
 
     out = Path(out)
     bad = [(h, k) for h in hidden for k in heads if h % k]  # checked before any run is trained
     if bad:
         raise GranpError(f"hidden size {bad[0][0]} is not divisible by {bad[0][1]} heads (the cross-attention needs it)")
+    trainer = trainer or {}
+    check_hardware(TrainConfig(max_minutes=max_minutes_per_run, seed=seed, **trainer))  # before any run is trained
     data_sha256 = PreparedData(data).sha256
     runs = []
     for h in hidden:
         for k in heads:
             run = out / "runs" / run_name(h, k)
             result_path = run / "eval_test.json"
-            cfg = TrainConfig(max_minutes=max_minutes_per_run, seed=seed, options={"hidden": h, "heads": k})
+            cfg = TrainConfig(max_minutes=max_minutes_per_run, seed=seed, options={"hidden": h, "heads": k}, **trainer)
             # A finished run is reused only with the same options, budget, seed and data (else refused).
             best = finished_checkpoint(run, cfg, data_sha256)
             if best is None:

@@ -8,8 +8,9 @@ import warnings
 from pathlib import Path
 
 import lightning as L
+from lightning.fabric.utilities.exceptions import MisconfigurationException
 from lightning.pytorch.callbacks import ModelCheckpoint
-from lightning.pytorch.loggers import CSVLogger
+from lightning.pytorch.loggers import CSVLogger, TensorBoardLogger
 
 from granp.config import TrainConfig
 from granp.datasets.datamodule import PreparedDataModule
@@ -26,6 +27,38 @@ def quiet_lightning() -> None:
     warnings.filterwarnings("ignore", ".*does not have many workers.*")
     warnings.filterwarnings("ignore", ".*GPU available but not used.*")
     warnings.filterwarnings("ignore", ".*Checkpoint directory .* exists and is not empty.*")
+
+
+def make_trainer(cfg: TrainConfig, **kwargs) -> L.Trainer:
+    """Lightning's Trainer with the hardware options of `cfg`; one that Lightning refuses (no such
+    device here, a strategy that does not fit) is a GranpError naming the options."""
+    hardware = {k: getattr(cfg, k) for k in ("accelerator", "devices", "strategy", "precision", "deterministic")}
+    try:
+        return L.Trainer(**hardware, **kwargs)
+    except (ValueError, RuntimeError, TypeError, ImportError, MisconfigurationException) as exc:
+        asked = ", ".join(f"{k}={v}" for k, v in hardware.items())
+        raise GranpError(f"trainer options ({asked}): {' '.join(str(exc).split())}") from None
+
+
+def check_hardware(cfg: TrainConfig) -> None:
+    """Refuses hardware options this machine cannot run, without writing anything (benchmark and
+    sweep call it before their first run)."""
+    make_trainer(cfg, logger=False, enable_checkpointing=False, enable_progress_bar=False, enable_model_summary=False)
+    make_logger(cfg, None)
+
+
+def make_logger(cfg: TrainConfig, out: Path | None):
+    """CSV logs in out/logs, or TensorBoard event files there (the optional extra granp[tensorboard]).
+
+    A resumed run logs to the next version_N folder, keeping the earlier logs. With `out`
+    None only checks that the logger can be made."""
+    if cfg.logger == "tensorboard":
+        import importlib.util
+
+        if importlib.util.find_spec("tensorboard") is None:
+            raise GranpError("option 'logger': tensorboard is not installed; pip install 'granp[tensorboard]' or use --logger csv")
+        return TensorBoardLogger(out, name="logs", default_hp_metric=False) if out is not None else None
+    return CSVLogger(out, name="logs") if out is not None else None
 
 
 def train(data: str | Path, out: str | Path, cfg: TrainConfig, resume: bool = False, progress: bool = True) -> Path:
@@ -71,21 +104,18 @@ def train(data: str | Path, out: str | Path, cfg: TrainConfig, resume: bool = Fa
         ResumePoints(ckpt_dir, cfg.checkpoint_every_n_steps),
         StepSeeds(cfg.seed),
     ]
-    trainer = L.Trainer(
+    trainer = make_trainer(
+        cfg,
         default_root_dir=out,
         max_epochs=cfg.max_epochs,
         max_steps=cfg.max_steps or -1,
         max_time={"minutes": cfg.max_minutes} if cfg.max_minutes else None,
-        accelerator=cfg.accelerator,
-        devices=cfg.devices,
-        # A resumed run logs to the next version_N folder, keeping the earlier logs.
-        logger=CSVLogger(out, name="logs"),
+        logger=make_logger(cfg, out),
         callbacks=callbacks,
         plugins=[atomic_checkpoint_io()],
         gradient_clip_val=cfg.grad_clip,
         enable_progress_bar=progress,
         enable_model_summary=False,
-        deterministic=True,
         num_sanity_val_steps=0,
     )
     write_run(out, cfg, data, data_sha256)
