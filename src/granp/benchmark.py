@@ -87,10 +87,12 @@ def trained_checkpoint(data: str | Path, run: Path, cfg: TrainConfig, data_sha25
 
 def run_benchmark(data, models: list[str], out, max_minutes_per_model: float = 20.0, seed: int = 0,
                   ckpt_dir: str | None = None, *, configs: str | Path | None = None, trainer: dict | None = None,
-                  log=print) -> Path:  # fmt: skip
-    """Train or load, evaluate and tabulate `models`; returns `out`. See the module's docstring."""
-    from granp.evaluate import evaluate
+                  log=print, progress: bool = False) -> Path:  # fmt: skip
+    """Train or load, evaluate and tabulate `models`; returns `out`. See the module's docstring.
+    `progress`: a bar over models on stderr (when it is a terminal); `log` gets one line per model with its figures."""
+    from granp.evaluate import evaluate, summary_line
     from granp.models.registry import model_class
+    from granp.progress import bar
 
     if not models:
         raise GranpError("no models to benchmark")
@@ -112,7 +114,7 @@ def run_benchmark(data, models: list[str], out, max_minutes_per_model: float = 2
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     results, train_configs = [], {}
-    for name in models:
+    for name in bar(models, "benchmark", "model", progress):
         if name == "cv":
             ckpt = None
         elif ckpt_dir is not None:
@@ -125,6 +127,7 @@ def run_benchmark(data, models: list[str], out, max_minutes_per_model: float = 2
             ckpt = trained_checkpoint(data, out / "runs" / name, cfg, data_sha256, log)
         log(f"{name}: evaluating on the test split")
         results.append(evaluate(name, data, "test", ckpt, seed=seed))
+        log(f"{name}: {summary_line(results[-1])}")
     summary = {
         "models": results,
         "max_minutes_per_model": None if ckpt_dir is not None else max_minutes_per_model,

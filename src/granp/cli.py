@@ -86,10 +86,12 @@ def cmd_convert_ngsim(args: argparse.Namespace) -> None:
 def cmd_prepare(args: argparse.Namespace) -> None:
     from granp.datasets.prepare import parse_recording_list, prepare
     from granp.datasets.protocol import Protocol
+    from granp.progress import say
 
     ids = parse_recording_list(args.recordings) if args.recordings else None
     summary = prepare(
-        args.highd, args.out, ids, Protocol(stride=args.stride), workers=args.workers, skip_bad=args.skip_bad
+        args.highd, args.out, ids, Protocol(stride=args.stride), workers=args.workers, skip_bad=args.skip_bad,
+        log=say, progress=not args.quiet,
     )
     for name, s in summary["splits"].items():
         print(
@@ -145,10 +147,11 @@ def cmd_ablate(args: argparse.Namespace) -> None:
 
 def cmd_benchmark(args: argparse.Namespace) -> None:
     from granp.benchmark import run_benchmark
+    from granp.progress import say
 
     models = [m.strip() for m in args.models.split(",") if m.strip()]
     out = run_benchmark(args.data, models, args.out, args.max_minutes_per_model, args.seed, args.ckpt_dir,
-                        trainer=_trainer_options(args))  # fmt: skip
+                        trainer=_trainer_options(args), log=say, progress=not args.quiet)  # fmt: skip
     print(f"wrote {out / 'benchmark.json'} and {out / 'benchmark.md'}")
 
 
@@ -203,10 +206,11 @@ def _int_list(text: str) -> list[int]:
 def cmd_sweep(args: argparse.Namespace) -> None:
     from pathlib import Path
 
+    from granp.progress import say
     from granp.sweep import run_sweep, sweep_figure
 
     sweep = run_sweep(args.data, args.hidden, args.heads, args.out, args.max_minutes_per_run, args.seed,
-                      trainer=_trainer_options(args))  # fmt: skip
+                      trainer=_trainer_options(args), log=say, progress=not args.quiet)  # fmt: skip
     for path in sweep_figure(sweep, Path(args.out) / "sweep"):
         print(f"wrote {path}")
     print(f"wrote {Path(args.out) / 'sweep.json'}")
@@ -324,6 +328,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--stride", type=_positive_int, default=1, help="keep every K-th 5 Hz sample time (default 1)")
     p.add_argument("--workers", type=_positive_int, default=1, help="recordings prepared in parallel (default 1)")
     p.add_argument("--skip-bad", action="store_true", help="skip recordings that fail validation (listed in summary.json)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_prepare)
 
     p = sub.add_parser(
@@ -427,6 +432,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--max-minutes-per-model", type=_positive_float, default=20.0, help="training budget per model (default 20)")
     p.add_argument("--seed", type=_seed, default=0, help="random seed (default 0)")
     p.add_argument("--ckpt-dir", default=None, help="load NAME.ckpt from this folder instead of training")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
     _add_trainer_arguments(p)
     p.set_defaults(func=cmd_benchmark)
 
@@ -473,6 +479,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", required=True, help="output folder")
     p.add_argument("--max-minutes-per-run", type=_positive_float, default=10.0, help="training budget per run (default 10)")
     p.add_argument("--seed", type=_seed, default=0, help="random seed (default 0)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
     _add_trainer_arguments(p)
     p.set_defaults(func=cmd_sweep)
     return parser

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import sys
 import time
 from pathlib import Path
 
@@ -16,14 +15,8 @@ from granp.errors import GranpError
 from granp.metrics.trajectory import HORIZONS_S, TrajectoryMetrics
 from granp.models.cv import ConstantVelocity
 from granp.models.registry import model_class
+from granp.progress import bar
 from granp.runs import load_checkpoint, resolve_device
-
-
-def _batches(loader, progress: bool, desc: str):
-    """The loader, with a progress bar on stderr when asked and stderr is a terminal."""
-    from tqdm import tqdm
-
-    return tqdm(loader, desc=desc, unit="batch", file=sys.stderr, leave=False, disable=None if progress else True)
 
 
 def evaluate(model: str, data: str | Path, split: str = "test", ckpt: str | Path | None = None,
@@ -45,7 +38,7 @@ def evaluate(model: str, data: str | Path, split: str = "test", ckpt: str | Path
     if model == "cv":
         predictor = ConstantVelocity.fit(prepared.split("train"), seed=seed)
         t0 = time.perf_counter()
-        for batch in _batches(loader, progress, f"{model}, {split}"):
+        for batch in bar(loader, f"{model}, {split}", "batch", progress):
             metrics.update(predictor.predict(batch), batch["fut"], batch)
         elapsed = time.perf_counter() - t0
         extra["note"] = "constant velocity from the last history step; Gaussian spread per horizon fitted on the training split"
@@ -66,7 +59,7 @@ def evaluate(model: str, data: str | Path, split: str = "test", ckpt: str | Path
         elapsed = 0.0
         from lightning.fabric.utilities.apply_func import move_data_to_device
 
-        for batch in _batches(loader, progress, f"{model}, {split}"):
+        for batch in bar(loader, f"{model}, {split}", "batch", progress):
             batch = move_data_to_device(batch, where)
             t0 = time.perf_counter()
             with torch.no_grad():
@@ -98,6 +91,13 @@ def format_table(results: list[dict]) -> str:
             lines.append(f"{label if i == 0 else '':<16}{f'{h}s':<6}{vals}")
         lines.append("")
     return "\n".join(lines).rstrip()
+
+
+def summary_line(result: dict) -> str:
+    """The figures of an evaluation at the last horizon, for a log line."""
+    h = result["horizons_s"][-1]
+    return (f"RMSE {result['rmse_m'][-1]:.2f} m, NLL {result['nll_nats_m'][-1]:.2f} nats, "
+            f"95 % coverage {result['coverage95'][-1]:.3f} at {h} s ({result['n_samples']} test samples)")  # fmt: skip
 
 
 def write_json(result: dict, path: str | Path) -> None:

@@ -18,11 +18,13 @@ def run_name(hidden: int, heads: int) -> str:
 
 
 def run_sweep(data: str | Path, hidden: list[int], heads: list[int], out: str | Path, max_minutes_per_run: float,
-              seed: int = 0, log=print, trainer: dict | None = None) -> dict:  # fmt: skip
+              seed: int = 0, log=print, trainer: dict | None = None, progress: bool = False) -> dict:  # fmt: skip
     """Train and evaluate every combination with the same budget and seed; finished runs are kept.
-    `trainer`: hardware options (granp.config.TRAINER_KEYS) for every run."""
+    `trainer`: hardware options (granp.config.TRAINER_KEYS) for every run; `progress`: a bar over runs on
+    stderr (when it is a terminal), and `log` gets one line per finished run with its figures."""
     from granp.datasets.prepared import PreparedData
-    from granp.evaluate import evaluate, write_json
+    from granp.evaluate import evaluate, summary_line, write_json
+    from granp.progress import bar
     from granp.runs import finished_checkpoint, resume_checkpoint
     from granp.training.train import check_hardware, train
 
@@ -34,25 +36,26 @@ def run_sweep(data: str | Path, hidden: list[int], heads: list[int], out: str | 
     check_hardware(TrainConfig(max_minutes=max_minutes_per_run, seed=seed, **trainer))  # before any run is trained
     data_sha256 = PreparedData(data).sha256
     runs = []
-    for h in hidden:
-        for k in heads:
-            run = out / "runs" / run_name(h, k)
-            result_path = run / "eval_test.json"
-            cfg = TrainConfig(max_minutes=max_minutes_per_run, seed=seed, options={"hidden": h, "heads": k}, **trainer)
-            # A finished run is reused only with the same options, budget, seed and data (else refused).
-            best = finished_checkpoint(run, cfg, data_sha256)
-            if best is None:
-                resume = resume_checkpoint(run) is not None
-                log(f"{run_name(h, k)}: {'resuming' if resume else 'training'} ({max_minutes_per_run:g} min budget)")
-                best = train(data, run, cfg, resume=resume, progress=False)
-            r = _earlier_result(result_path)
-            if r.get("data_sha256") == data_sha256 and r.get("checkpoint") == str(best) and r.get("seed") == seed:
-                log(f"{run_name(h, k)}: done before, kept")
-            else:
-                r = evaluate("granp", data, "test", best, seed=seed)
-                write_json(r, result_path)
-            runs.append({"hidden": h, "heads": k, "rmse_m": r["rmse_m"], "nll_nats_m": r["nll_nats_m"],
-                         "coverage95": r["coverage95"], "n_samples": r["n_samples"]})  # fmt: skip
+    combinations = [(h, k) for h in hidden for k in heads]
+    for h, k in bar(combinations, "sweep", "run", progress):
+        run = out / "runs" / run_name(h, k)
+        result_path = run / "eval_test.json"
+        cfg = TrainConfig(max_minutes=max_minutes_per_run, seed=seed, options={"hidden": h, "heads": k}, **trainer)
+        # A finished run is reused only with the same options, budget, seed and data (else refused).
+        best = finished_checkpoint(run, cfg, data_sha256)
+        if best is None:
+            resume = resume_checkpoint(run) is not None
+            log(f"{run_name(h, k)}: {'resuming' if resume else 'training'} ({max_minutes_per_run:g} min budget)")
+            best = train(data, run, cfg, resume=resume, progress=False)
+        r = _earlier_result(result_path)
+        if r.get("data_sha256") == data_sha256 and r.get("checkpoint") == str(best) and r.get("seed") == seed:
+            log(f"{run_name(h, k)}: done before, kept")
+        else:
+            r = evaluate("granp", data, "test", best, seed=seed)
+            write_json(r, result_path)
+        log(f"{run_name(h, k)}: {summary_line(r)}")
+        runs.append({"hidden": h, "heads": k, "rmse_m": r["rmse_m"], "nll_nats_m": r["nll_nats_m"],
+                     "coverage95": r["coverage95"], "n_samples": r["n_samples"]})  # fmt: skip
     sweep = {"data": str(Path(data).resolve()), "max_minutes_per_run": max_minutes_per_run, "seed": seed,
              "horizons_s": HORIZONS_S, "runs": runs}  # fmt: skip
     with atomic_path(out / "sweep.json") as tmp:

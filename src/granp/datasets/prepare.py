@@ -96,7 +96,12 @@ def prepare(
     workers: int = 1,
     skip_bad: bool = False,
     log=print,
+    progress: bool = False,
 ) -> dict:
+    """Prepare `recordings` (default all) of `highd` into `out` (see the module's docstring); `progress`:
+    a bar over recordings on stderr (when it is a terminal)."""
+    from granp.progress import bar
+
     highd, out = Path(highd), Path(out)
     available = list_recordings(highd)
     ids = available if recordings is None else recordings
@@ -106,7 +111,7 @@ def prepare(
     records, skipped = [], []
     with ProcessPoolExecutor(max_workers=workers) if workers > 1 else _Inline() as pool:
         futures = {i: pool.submit(_prepare_one, highd, i, out, proto) for i in ids}
-        for i, fut in futures.items():
+        for i, fut in bar(futures.items(), "recordings", "recording", progress):
             try:
                 records.append(fut.result())
                 log(f"recording {i:02d}: {records[-1]['n_samples']} samples")
