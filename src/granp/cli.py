@@ -166,7 +166,7 @@ def cmd_plot(args: argparse.Namespace) -> None:
     from pathlib import Path
 
     from granp.datasets.prepared import PreparedData
-    from granp.plots.common import select_sample
+    from granp.plots.cases import select_sample
     from granp.runs import load_checkpoint
 
     ckpt = Path(args.ckpt)

@@ -26,12 +26,9 @@ import numpy as np
 
 from granp.atomic import atomic_path, save_npz
 from granp.datasets.highd import list_recordings, read_recording, recording_paths
-from granp.datasets.protocol import FORMAT_VERSION, LAT_KEEP, LON_BRAKE, SPLITS, Protocol
+from granp.datasets.protocol import DATA_FILES, FORMAT_VERSION, FRAME_FIELDS, LAT_KEEP, LON_BRAKE, SPLITS, Protocol
 from granp.datasets.samples import extract
 from granp.errors import GranpError
-
-DATA_FILES = ("frames.npz", "train.npz", "val.npz", "test.npz", "stats.json")
-FRAME_FIELDS = ("vehicle", "k", "lon", "lat", "speed", "acc", "lane", "direction", "first_row", "last_row")
 
 
 def parse_recording_list(text: str) -> list[int]:

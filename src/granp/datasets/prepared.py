@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from granp.datasets.protocol import FORMAT_VERSION, SPLITS, Protocol
+from granp.datasets.protocol import DATA_FILES, FORMAT_VERSION, FRAME_FIELDS, SPLITS, Protocol
 from granp.errors import GranpError
 
 
@@ -64,8 +64,6 @@ class PreparedData:
     """
 
     def __init__(self, root: str | Path, expect_protocol: Protocol | None = None):
-        from granp.datasets.prepare import DATA_FILES, FRAME_FIELDS
-
         self.root = Path(root)
         path = self.root / "summary.json"
         if not path.exists():

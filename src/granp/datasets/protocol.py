@@ -14,6 +14,9 @@ LON_NORMAL, LON_BRAKE = 0, 1
 LAT_NAMES = ("keep", "left", "right")
 LON_NAMES = ("normal", "brake")
 SPLITS = ("train", "val", "test")
+# A prepared dataset folder (granp.datasets.prepare writes it, granp.datasets.prepared reads it).
+DATA_FILES = ("frames.npz", "train.npz", "val.npz", "test.npz", "stats.json")
+FRAME_FIELDS = ("vehicle", "k", "lon", "lat", "speed", "acc", "lane", "direction", "first_row", "last_row")
 
 
 @dataclass(frozen=True)

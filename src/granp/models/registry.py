@@ -31,7 +31,7 @@ def model_options(name: str, values: dict):
     unknown = sorted(set(values) - known)
     if unknown:
         raise GranpError(f"model '{name}' has no option '{unknown[0]}' (known: {', '.join(sorted(known))})")
-    from granp.config import check_types
+    from granp.options import check_types
 
     try:
         options = cls(**values)

@@ -9,6 +9,7 @@ import numpy as np
 from granp.datasets.protocol import LAT_KEEP
 from granp.distributions import CHI2_2DOF_95
 from granp.errors import GranpError
+from granp.plots.common import parse_sample_id, pyplot, sample_label, save_figure
 
 CASES = ("lane-change", "straight")
 
@@ -43,6 +44,13 @@ def pick_case(split, case: str) -> int:
     return int(near[np.argmin(fut_lat[near])])
 
 
+def select_sample(split, sample: str | None, case: str | None) -> int:
+    """The index of `sample` (RECORDING:VEHICLE:FRAME) in `split`, else of a typical `case` (default lane-change)."""
+    if sample is not None:
+        return split.find(*parse_sample_id(sample))
+    return pick_case(split, case or "lane-change")
+
+
 def ellipse_params(cov: np.ndarray, chi2: float = CHI2_2DOF_95) -> tuple[float, float, float]:
     """Full width, full height and angle (degrees) of the ellipse {d: d^T cov^-1 d <= chi2}."""
     vals, vecs = np.linalg.eigh(cov)
@@ -54,8 +62,6 @@ def ellipse_params(cov: np.ndarray, chi2: float = CHI2_2DOF_95) -> tuple[float, 
 def case_figure(model, split, out_stem: Path, title: str) -> list[Path]:
     """Predicted mean, 95 % ellipses at 1-5 s and ground truth of a lane-change and a straight case."""
     from matplotlib.patches import Ellipse
-
-    from granp.plots.common import pyplot, sample_label, save_figure
 
     plt = pyplot()
     idx = np.array([pick_case(split, c) for c in CASES])

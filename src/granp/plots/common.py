@@ -1,4 +1,4 @@
-"""What every figure command shares: loading a model and a sample, saving PNG and SVG."""
+"""What every figure shares: matplotlib without a display, saving PNG and SVG, sample ids and labels."""
 
 from __future__ import annotations
 
@@ -39,14 +39,6 @@ def parse_sample_id(text: str) -> tuple[int, int, int]:
     except ValueError:
         raise GranpError(f"--sample: expected RECORDING:VEHICLE:FRAME, e.g. 2:183:2416, got '{text}'") from None
     return rec, veh, frame
-
-
-def select_sample(split, sample: str | None, case: str | None) -> int:
-    from granp.plots.cases import pick_case
-
-    if sample is not None:
-        return split.find(*parse_sample_id(sample))
-    return pick_case(split, case or "lane-change")
 
 
 def sample_label(batch: dict, i: int = 0) -> str:
