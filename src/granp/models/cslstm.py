@@ -71,11 +71,14 @@ class GridLSTM(TrajectoryModel):
         for name in ("hist_mean", "hist_std"):
             self.register_buffer(name, torch.tensor(stats[name], dtype=torch.float32))
         self.decoding = Decoding(o.decoding, stats, protocol)
-        self.encoder = TrackEncoder(2, o.input_embedding, o.encoder_size)
+        self.encoder = self.build_encoder()
         self.dyn_emb = torch.nn.Linear(o.encoder_size, o.dyn_embedding)
         self.act = torch.nn.LeakyReLU(0.1)
         self.build_social()
         self.build_decoder(o.dyn_embedding + self.social_dim)
+
+    def build_encoder(self):
+        return TrackEncoder(2, self.options.input_embedding, self.options.encoder_size)
 
     def build_decoder(self, context_dim: int) -> None:
         self.decoder = ManeuverDecoder(context_dim, self.options.decoder_size, self.fut_steps)

@@ -11,11 +11,12 @@ def _models() -> dict:
     from granp.models.cslstm import CSLSTM
     from granp.models.granp import GRANP
     from granp.models.nlslstm import NLSLSTM
+    from granp.models.pip import PiP
     from granp.models.sgan import SGAN
     from granp.models.slstm import SLSTM
     from granp.models.slstm_ar import SLSTMAR
 
-    return {"granp": GRANP, "slstm": SLSTM, "slstm_ar": SLSTMAR, "cslstm": CSLSTM, "nlslstm": NLSLSTM, "sgan": SGAN}
+    return {"granp": GRANP, "slstm": SLSTM, "slstm_ar": SLSTMAR, "cslstm": CSLSTM, "nlslstm": NLSLSTM, "pip": PiP, "sgan": SGAN}
 
 
 def model_class(name: str):

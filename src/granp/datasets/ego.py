@@ -1,0 +1,56 @@
+"""The ego vehicle of each target sample, for PiP's planning input (granp.models.pip).
+
+PiP (Song et al. 2020) predicts the neighbours of an ego vehicle whose planned future is
+known; on highD its authors take the ego's recorded future as the plan. Here each target
+sample gets one ego by this rule: among the target's neighbours in the prepared grid at t,
+the nearest (Euclidean distance between positions at t) whose recorded track covers the
+whole 5 s future. A sample without such a neighbour has no ego (zero plan, `ego_mask`
+false). Only the ego's future enters a batch: never the target's own.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+from granp.datasets.prepared import SampleSet
+
+
+def choose_egos(frames: dict, samples: dict, fut_steps: int) -> tuple[np.ndarray, np.ndarray]:
+    """Per sample: the ego's row at t (-1: none) and its grid cell [lon, lat] (zeros if none)."""
+    n = len(samples["row"])
+    ego_row, ego_cell = np.full(n, -1, np.int64), np.zeros((n, 2), np.int64)
+    ptr, nrow = samples["nbr_ptr"], samples["nbr_row"].astype(np.int64)
+    if not len(nrow):
+        return ego_row, ego_cell
+    owner = np.repeat(np.arange(n), np.diff(ptr))
+    trow = samples["row"].astype(np.int64)[owner]
+    full = frames["last_row"][nrow] >= nrow + fut_steps
+    dist = np.hypot(frames["lat"][nrow] - frames["lat"][trow], frames["lon"][nrow] - frames["lon"][trow])
+    cand = np.flatnonzero(full)
+    order = cand[np.lexsort((dist[cand], owner[cand]))]  # by owner, nearest first
+    first = order[np.r_[True, owner[order][1:] != owner[order][:-1]]] if len(order) else order
+    ego_row[owner[first]] = nrow[first]
+    ego_cell[owner[first]] = samples["nbr_cell"][first]
+    return ego_row, ego_cell
+
+
+class EgoSet(SampleSet):
+    """A set of samples whose batches also hold `ego_fut` [B, 25, 2] (the ego's recorded future,
+    relative to the target at t), `ego_mask` [B] and `ego_cell` [B, 2] (lon, lat cell in the grid)."""
+
+    def __init__(self, split: SampleSet):
+        super().__init__(split.frames, split.s, split.proto, split.name, split.has_future)
+        self.ego_row, self.ego_cell = choose_egos(split.frames, split.s, split.proto.fut_steps)
+
+    def batch(self, idx: np.ndarray) -> dict[str, torch.Tensor]:
+        out = super().batch(idx)
+        fr, rows, ego = self.frames, self.s["row"][idx].astype(np.int64), self.ego_row[idx]
+        has = ego >= 0
+        fut_rows = np.where(has, ego, rows)[:, None] + np.arange(1, self.proto.fut_steps + 1)
+        fut_rows = np.where(has[:, None], fut_rows, rows[:, None])  # no ego: the target's own row at t, zeroed
+        ego_fut = np.stack([fr["lat"][fut_rows] - fr["lat"][rows][:, None], fr["lon"][fut_rows] - fr["lon"][rows][:, None]], -1)
+        out["ego_fut"] = torch.from_numpy((ego_fut * has[:, None, None]).astype(np.float32))
+        out["ego_mask"] = torch.from_numpy(has)
+        out["ego_cell"] = torch.from_numpy(self.ego_cell[idx])
+        return out

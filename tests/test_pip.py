@@ -1,0 +1,89 @@
+"""PiP: the ego rule, shapes, the plan as an input, and no target future among its inputs.
+(Finite loss, no read of `fut` or labels and the checkpoint round trip: test_registered_models.)"""
+
+import numpy as np
+import pytest
+import torch
+
+from conftest import TINY_MODEL_OPTIONS
+
+from granp.datasets.ego import EgoSet
+from granp.datasets.prepared import PreparedData, SampleSet
+from granp.models.pip import PiP, PiPOptions
+
+pytestmark = pytest.mark.usefixtures("one_thread")
+
+
+@pytest.fixture(scope="module")
+def data(tiny_prepared):
+    return PreparedData(tiny_prepared)
+
+
+@pytest.fixture(scope="module")
+def model(data):
+    torch.manual_seed(0)
+    m = PiP(PiPOptions(**TINY_MODEL_OPTIONS["pip"]), data.stats, data.protocol)
+    m.setup_training(data.split("train"), seed=0)
+    # Random last layers: an untrained decoder starts at zero and would hide what reaches the output.
+    for p in m.parameters():
+        torch.nn.init.normal_(p, std=0.3)
+    return m.eval()
+
+
+def test_ego_is_the_nearest_neighbour_with_a_full_future(data):
+    split = data.split("test")
+    egos = EgoSet(split)
+    fr, s, t_fut = split.frames, split.s, split.proto.fut_steps
+    assert 0.5 < (egos.ego_row >= 0).mean() <= 1  # most targets of the dense tiny traffic have one
+    for i in range(0, len(split), max(len(split) // 40, 1)):
+        row = int(s["row"][i])
+        nbrs = s["nbr_row"][s["nbr_ptr"][i] : s["nbr_ptr"][i + 1]].astype(int)
+        full = [r for r in nbrs if fr["last_row"][r] >= r + t_fut]
+        if not full:
+            assert egos.ego_row[i] == -1
+            continue
+        dist = [np.hypot(fr["lat"][r] - fr["lat"][row], fr["lon"][r] - fr["lon"][row]) for r in full]
+        ego = full[int(np.argmin(dist))]
+        assert egos.ego_row[i] == ego and fr["vehicle"][ego] != fr["vehicle"][row]
+        b = egos[[i]]
+        want = np.stack([fr["lat"][ego + 1 : ego + 1 + t_fut] - fr["lat"][row], fr["lon"][ego + 1 : ego + 1 + t_fut] - fr["lon"][row]], -1)
+        np.testing.assert_allclose(b["ego_fut"][0].numpy(), want, rtol=0, atol=1e-4)
+        assert b["ego_mask"][0] and tuple(b["ego_cell"][0].tolist()) == tuple(s["nbr_cell"][s["nbr_ptr"][i] + list(nbrs).index(ego)])
+
+
+def test_shapes(model, data):
+    batch = model.prediction_set(data.split("test"))[np.arange(10)]
+    assert batch["ego_fut"].shape == (10, 25, 2) and batch["ego_mask"].shape == (10,) and batch["ego_cell"].shape == (10, 2)
+    pred = model.predict(batch)
+    assert pred.mean.shape == (10, 25, 2) and pred.weights.shape == (10, 6)
+    assert torch.isfinite(pred.nll(batch["fut"])).all()
+
+
+def test_the_plan_changes_the_prediction_where_there_is_an_ego(model, data):
+    batch = model.prediction_set(data.split("test"))[np.arange(40)]
+    has = batch["ego_mask"]
+    assert has.any()
+    pred = model.predict(batch)
+    other = model.predict({**batch, "ego_fut": batch["ego_fut"] + torch.tensor([1.0, 10.0])})
+    moved = (other.mean - pred.mean).abs().amax((1, 2))
+    assert (moved[has] > 1e-4).all()
+    assert (moved[~has] == 0).all()  # no ego: the plan grid is empty whatever ego_fut holds
+
+
+def test_no_target_future_reaches_the_inputs(model, data):
+    """The target's own recorded future, poisoned in the frames, changes nothing (one sample at a time:
+    a later sample of the same vehicle has those rows in its history by right)."""
+    split = data.split("test")
+    egos = EgoSet(split)
+    t_fut = split.proto.fut_steps
+    for i in np.flatnonzero(egos.ego_row >= 0)[:: max(len(split) // 15, 1)]:
+        row = int(split.s["row"][i])
+        frames = {k: v.copy() for k, v in split.frames.items()}
+        for key in ("lat", "lon", "speed", "acc"):
+            frames[key][row + 1 : row + 1 + t_fut] = np.nan
+        poisoned = EgoSet(SampleSet(frames, split.s, split.proto, "test"))
+        clean, dirty = egos[[i]], poisoned[[i]]
+        assert torch.isnan(dirty["fut"]).all()
+        a, b = model.predict(clean), model.predict(dirty)
+        torch.testing.assert_close(b.mean, a.mean)
+        torch.testing.assert_close(b.weights, a.weights)
