@@ -76,7 +76,9 @@ def test_shipped_and_fresh_checkpoints_load_weights_only(tiny_run):
     shipped = Path(__file__).parents[1] / "checkpoints" / "granp_sim.ckpt"
     for path in (shipped, tiny_run["out"] / "checkpoints" / "best.ckpt", tiny_run["out"] / "checkpoints" / "last.ckpt"):
         assert read_checkpoint(path)["hyper_parameters"]["config"]["model"] == "granp"
-        assert load_checkpoint(path, "granp").model.eval_context["hist"].shape[1:] == (16, 4)
+        model = load_checkpoint(path, "granp").model
+        # Paper context stores its context set; scene context (the shipped one) builds it per scene.
+        assert model.options.context == "scene" or model.eval_context["hist"].shape[1:] == (16, 4)
 
 
 # -- prepared folders ---------------------------------------------------------------------------

@@ -11,7 +11,13 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import numpy as np
+import torch
+
 from granp.atomic import atomic_path
+from granp.datasets.prepared import PreparedData
+from granp.models.cv import cv_extrapolation
+from granp.runs import load_checkpoint
 from granp.evaluate import evaluate
 from granp.metrics.trajectory import HORIZONS_S
 from granp.models.granp import ABLATIONS
@@ -24,7 +30,8 @@ def run_ablation(ckpt: str | Path, data: str | Path, out: str | Path, split: str
         r = evaluate("granp", data, split, ckpt, seed=seed, ablate=kind)
         log(f"{kind or 'none'}: NLL at 5 s {r['nll_nats_m'][-1]:.3f} nats, RMSE at 5 s {r['rmse_m'][-1]:.3f} m")
         rows.append(r)
-    result = {"checkpoint": str(ckpt), "data": str(data), "split": split, "context": rows[0]["context"], "evaluations": rows}
+    result = {"checkpoint": str(ckpt), "data": str(data), "split": split, "context": rows[0]["context"], "evaluations": rows,
+              "context_adaptation": context_adaptation(ckpt, data, split)}  # fmt: skip
     out.mkdir(parents=True, exist_ok=True)
     with atomic_path(out / "ablation.json") as tmp:
         tmp.write_text(json.dumps(result, indent=2) + "\n")
@@ -49,4 +56,48 @@ def format_ablation(result: dict) -> str:
         cost = r["nll_nats_m"][-1] - full["nll_nats_m"][-1]
         nll = " | ".join(f"{v:.3f}" for v in r["nll_nats_m"])
         lines.append(f"| {r['ablation'] or 'none'} | {nll} | {cost:+.3f} | {r['rmse_m'][-1]:.3f} | {r['coverage95'][-1]:.3f} |")
+    a = result["context_adaptation"]
+    lines += ["", "Targets by how badly constant velocity did in their scene's context (RMS of the observed 5 s errors of the "
+              "scene's windows); predicted spread sqrt(trace cov) and actual RMSE at 5 s, in metres:", "",
+              "| context error quartile | targets | context CV error 5 s | predicted spread 5 s | RMSE 5 s | coverage95 5 s |",
+              "|---|---|---|---|---|---|"]  # fmt: skip
+    for q in a["quartiles"]:
+        lines.append(f"| {q['quartile']} | {q['n_samples']} | {q['context_cv_error_m']:.3f} | {q['spread_m']:.3f} | "
+                     f"{q['rmse_m']:.3f} | {q['coverage95']:.3f} |")  # fmt: skip
+    lines.append(f"| no 5 s-observed window | {a['without_context']} | | | | |")
     return "\n".join(lines)
+
+
+@torch.no_grad()
+def context_adaptation(ckpt: str | Path, data: str | Path, split: str = "test", batch_size: int = 512) -> dict:
+    """Predicted spread and actual error at 5 s in quartiles of the scene context's constant-velocity error."""
+    from granp.datasets.scenes import SceneBatches, SceneIndex, SceneOptions, SceneSet
+
+    model = load_checkpoint(ckpt, "granp").model
+    ds = PreparedData(data).split(split)
+    sets = SceneSet(ds, SceneIndex(ds.frames, ds.proto, model.scene_options()))
+    dt, steps = 1.0 / ds.proto.rate_hz, ds.proto.fut_steps
+    err, spread, sq, inside = [], [], [], []
+    for idx in SceneBatches(sets.keys, batch_size):
+        b = sets[idx]
+        full = b["ctx_mask"] & b["ctx_fut_mask"][..., -1]  # windows whose 5 s step was observed
+        hist = b["ctx_hist"].reshape(-1, *b["ctx_hist"].shape[2:])
+        res = b["ctx_fut"][..., -1, :] - cv_extrapolation(hist, steps, dt)[:, -1].view(*full.shape, 2)
+        e2 = (res.pow(2).sum(-1) * full).sum(1) / full.sum(1).clamp_min(1)
+        e = torch.where(full.any(1), e2.sqrt(), torch.nan)
+        g = model.predict(b)
+        err.append(e[b["scene"]].numpy())
+        spread.append(g.cov[:, -1].diagonal(dim1=-2, dim2=-1).sum(-1).sqrt().numpy())
+        sq.append((g.mean[:, -1] - b["fut"][:, -1]).pow(2).sum(-1).numpy())
+        inside.append(g.inside(b["fut"])[:, -1].numpy())
+    err, spread, sq, inside = (np.concatenate(v) for v in (err, spread, sq, inside))
+    ok = ~np.isnan(err)
+    edges = np.quantile(err[ok], [0.25, 0.5, 0.75])
+    q = np.digitize(err, edges)
+    out = []
+    for i in range(4):
+        sel = ok & (q == i)
+        out.append({"quartile": i + 1, "n_samples": int(sel.sum()), "context_cv_error_m": float(err[sel].mean()),
+                    "spread_m": float(spread[sel].mean()), "rmse_m": float(np.sqrt(sq[sel].mean())),
+                    "coverage95": float(inside[sel].mean())})  # fmt: skip
+    return {"quartiles": out, "without_context": int((~ok).sum()), "scene_options": model.scene_options().__dict__}
