@@ -47,7 +47,7 @@ def test_evaluate_json(run, tmp_path, capsys):
     out = tmp_path / "eval.json"
     assert main(["evaluate", "--model", "granp", "--ckpt", str(ckpt), "--data", str(run["data"]), "--split", "test", "--json", str(out)]) == 0
     text = capsys.readouterr().out
-    assert "RMSE (m)" in text and "NLL (nats, m)" in text and "5s" in text
+    assert "RMSE (m)" in text and "NLL (nats, m)" in text and "5 s" in text
     r = json.loads(out.read_text())
     assert r["model"] == "granp" and r["split"] == "test" and r["horizons_s"] == [1, 2, 3, 4, 5]
     assert r["context"] == "paper" and r["ablation"] is None
@@ -146,7 +146,7 @@ def test_report_has_table_and_figure(run, tmp_path):
     png = copy / "figures" / "cases.png"
     assert png.stat().st_size > 10_000 and (copy / "figures" / "cases.svg").exists()
     cv = json.loads((copy / "eval_cv.json").read_text())
-    assert f"{cv['rmse_m'][0]:.3f}" in text
+    assert f"{cv['rmse_m'][0]:.2f}" in text
 
 
 def test_case_picking(tiny_prepared):

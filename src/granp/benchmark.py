@@ -25,7 +25,6 @@ Evaluations are always recomputed, so every number in the outputs comes from thi
 from __future__ import annotations
 
 import json
-import math
 import os
 from pathlib import Path
 
@@ -33,6 +32,8 @@ import granp
 from granp.atomic import atomic_path
 from granp.config import TrainConfig
 from granp.errors import GranpError
+from granp.metrics.trajectory import HORIZONS_S
+from granp.table import DASH, finite, fmt, markdown, row, table_one
 
 CONFIG_ENV = "GRANP_BENCHMARK_CONFIGS"
 PACKAGED_CONFIGS = Path(granp.__file__).resolve().parent / "configs"
@@ -53,7 +54,6 @@ EXTRA_LABELS = {
     "inference_ms_per_1000_k_samples": "inference, K samples (ms per 1000 samples)",
     "inference_ms_per_1000_one_sample": "inference, one sample (ms per 1000 samples)",
 }
-DASH = "—"
 
 
 def model_config(name: str, max_minutes: float | None, seed: int, configs: str | Path | None = None,
@@ -145,41 +145,10 @@ def run_benchmark(data, models: list[str], out, max_minutes_per_model: float = 2
 
 
 # -- the table --------------------------------------------------------------------------------
-def _finite(x) -> bool:
-    return isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x)
-
-
-def _fmt(x, digits: int) -> str:
-    if x is None:
-        return DASH
-    if isinstance(x, float) and not math.isfinite(x):
-        return str(x)
-    return f"{x:.{digits}f}" if isinstance(x, float) else str(x)
-
-
-def _row(label: str, time: str, values: list, digits: int, best: str | None) -> str:
-    """One table row; `best` is "min" or "target95" (closest to 0.95), comparing the shown values."""
-    shown = [_fmt(v, digits) for v in values]
-    marks = [False] * len(values)
-    nums = [float(s) if _finite(v) else None for v, s in zip(values, shown)]
-    scored = [(n if best == "min" else abs(n - 0.95)) if n is not None else None for n in nums]
-    if best and any(s is not None for s in scored):
-        top = min(s for s in scored if s is not None)
-        marks = [s is not None and math.isclose(s, top, abs_tol=1e-12) for s in scored]
-    cells = [f"**{s}**" if m else s for s, m in zip(shown, marks)]
-    return f"| {label} | {time} | " + " | ".join(cells) + " |"
-
-
-def _per_horizon(result: dict, key: str, i: int):
-    v = result.get(key)
-    return v[i] if isinstance(v, list) and len(v) > i else None
-
-
 def format_markdown(summary: dict) -> str:
     """The paper's Table I layout (metrics x horizons, one column per model) and each model's extras."""
     results = summary["models"]
-    names = [r["model"] for r in results]
-    horizons = results[0].get("horizons_s", [1, 2, 3, 4, 5]) if results else [1, 2, 3, 4, 5]
+    horizons = results[0].get("horizons_s", HORIZONS_S) if results else HORIZONS_S
     if summary.get("ckpt_dir"):
         how = f"loaded from `{summary['ckpt_dir']}`"
     else:
@@ -192,33 +161,26 @@ def format_markdown(summary: dict) -> str:
         "Per-sample averages. Bold: lowest RMSE and NLL, 95 % coverage closest to 0.95. "
         f"{DASH}: the model has no such figure.",
         "",
-        "| Metric | Time | " + " | ".join(names) + " |",
-        "|---|---|" + "---:|" * len(names),
     ]
-    for key, label, digits, best in (
-        ("rmse_m", "RMSE (m)", 2, "min"),
-        ("nll_nats_m", "NLL (nats, m)", 2, "min"),
-        ("coverage95", "95 % coverage", 3, "target95"),
-    ):
-        for i, h in enumerate(horizons):
-            lines.append(_row(label if i == 0 else "", f"{h} s", [_per_horizon(r, key, i) for r in results], digits, best))
-    lines.append(_row("Inference (ms per 1000 samples)", "", [r.get("inference_ms_per_1000") for r in results], 1, None))
+    header, rows = table_one(results)
+    rows.append(row("Inference (ms per 1000 samples)", "", [r.get("inference_ms_per_1000") for r in results], 1, None))
+    lines.append(markdown(header, rows))
     for r in results:
         extras = {k: v for k, v in r.items() if k not in STANDARD_KEYS}
         per_h = {k: v for k, v in extras.items() if isinstance(v, list) and len(v) == len(horizons)}
-        scalars = {k: v for k, v in extras.items() if _finite(v) or isinstance(v, float)}
+        scalars = {k: v for k, v in extras.items() if finite(v) or isinstance(v, float)}
         if not per_h and not scalars:
             continue
         lines += ["", f"## {r['model']}: extra figures", ""]
         if per_h:
             lines += ["| Figure | " + " | ".join(f"{h} s" for h in horizons) + " |", "|---|" + "---:|" * len(horizons)]
             for k, v in per_h.items():
-                lines.append(f"| {EXTRA_LABELS.get(k, k)} (`{k}`) | " + " | ".join(_fmt(x, 3) for x in v) + " |")
+                lines.append(f"| {EXTRA_LABELS.get(k, k)} (`{k}`) | " + " | ".join(fmt(x, 3) for x in v) + " |")
             lines.append("")
         if scalars:
             lines += ["| Figure | Value |", "|---|---:|"]
             for k, v in scalars.items():
-                lines.append(f"| {EXTRA_LABELS.get(k, k)} (`{k}`) | {_fmt(v, 3)} |")
+                lines.append(f"| {EXTRA_LABELS.get(k, k)} (`{k}`) | {fmt(v, 3)} |")
     notes = [(r["model"], r["note"]) for r in results if r.get("note")]
     if notes:
         lines += ["", "## Notes", ""] + [f"- **{m}**: {t}" for m, t in notes]

@@ -218,7 +218,7 @@ def cmd_sweep(args: argparse.Namespace) -> None:
 
 def _add_trainer_arguments(p: argparse.ArgumentParser) -> None:
     """Lightning's hardware options; each overrides the config's (a YAML `trainer:` section or top-level key)."""
-    g = p.add_argument_group("hardware (Lightning's Trainer options; default: the config's, else as named)")
+    g = p.add_argument_group("hardware and logging (Lightning's Trainer options; default: the config's, else as named)")
     g.add_argument("--accelerator", default=None, help="cpu, gpu, cuda, mps, tpu or auto (default auto)")
     g.add_argument("--devices", default=None, help="number of devices, -1 (all) or indices such as 0,1 (default auto)")
     g.add_argument("--strategy", default=None, help="auto, ddp, ddp_spawn, fsdp, ... (default auto)")
@@ -427,7 +427,7 @@ def build_parser() -> argparse.ArgumentParser:
         "bold, 95 %% coverage and inference time per 1000 samples).",
     )
     p.add_argument("--data", required=True, help="prepared dataset folder")
-    p.add_argument("--models", default="cv,slstm,cslstm,nlslstm,sgan,granp", help="comma-separated model names")
+    p.add_argument("--models", default="cv,slstm,cslstm,nlslstm,pip,sgan,granp", help="comma-separated model names")
     p.add_argument("--out", required=True, help="output folder")
     p.add_argument("--max-minutes-per-model", type=_positive_float, default=20.0, help="training budget per model (default 20)")
     p.add_argument("--seed", type=_seed, default=0, help="random seed (default 0)")

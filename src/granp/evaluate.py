@@ -80,17 +80,10 @@ def evaluate(model: str, data: str | Path, split: str = "test", ckpt: str | Path
 
 
 def format_table(results: list[dict]) -> str:
-    """The paper's Table I layout: metric, horizon, one column per model."""
-    names = [r["model"] for r in results]
-    w = max(10, *(len(n) + 2 for n in names))
-    head = f"{'Metric':<16}{'Time':<6}" + "".join(f"{n:>{w}}" for n in names)
-    lines = [head, "-" * len(head)]
-    for key, label in (("rmse_m", "RMSE (m)"), ("nll_nats_m", "NLL (nats, m)"), ("coverage95", "95% coverage")):
-        for i, h in enumerate(HORIZONS_S):
-            vals = "".join(f"{r[key][i]:>{w}.3f}" for r in results)
-            lines.append(f"{label if i == 0 else '':<16}{f'{h}s':<6}{vals}")
-        lines.append("")
-    return "\n".join(lines).rstrip()
+    """The paper's Table I layout for the terminal (granp.table builds the rows)."""
+    from granp import table
+
+    return table.text(*table.table_one(results))
 
 
 def summary_line(result: dict) -> str:

@@ -14,31 +14,8 @@ from pathlib import Path
 
 from granp.atomic import atomic_path
 from granp.errors import GranpError
-from granp.metrics.trajectory import HORIZONS_S
 from granp.runs import RUN_INFO
-
-
-def metrics_table(results: list[dict]) -> tuple[list[str], list[list[str]]]:
-    """The paper's Table I layout; the best value per row in bold (coverage: closest to 0.95)."""
-    names = [r["model"] for r in results]
-    rows = []
-    for key, label, better in (("rmse_m", "RMSE (m)", min), ("nll_nats_m", "NLL (nats, m)", min),
-                               ("coverage95", "95 % coverage", lambda v: min(v, key=lambda x: abs(x - 0.95)))):  # fmt: skip
-        for i, h in enumerate(HORIZONS_S):
-            vals = [r[key][i] for r in results]
-            best = better(vals)
-            cells = [f"**{v:.3f}**" if v == best and len(vals) > 1 else f"{v:.3f}" for v in vals]
-            rows.append([label if i == 0 else "", f"{h} s", *cells])
-    return ["Metric", "Time", *names], rows
-
-
-def metrics_markdown(results: list[dict]) -> str:
-    return _md_table(*metrics_table(results))
-
-
-def _md_table(header, rows) -> str:
-    lines = ["| " + " | ".join(header) + " |", "| " + " | ".join("---" for _ in header) + " |"]
-    return "\n".join(lines + ["| " + " | ".join(r) + " |" for r in rows])
+from granp.table import markdown, table_one
 
 
 def _html_cell(text: str) -> str:
@@ -56,7 +33,7 @@ def render_markdown(blocks, root: Path) -> str:
         elif b[0] == "p":
             out.append(b[1])
         elif b[0] == "table":
-            out.append(_md_table(b[1], b[2]))
+            out.append(markdown(b[1], b[2]))
         elif b[0] == "img":
             out.append(f"![{b[2]}]({os.path.relpath(Path(b[1]).resolve(), root.resolve())})\n\n*{b[2]}*")
     return "\n\n".join(out) + "\n"
@@ -125,13 +102,13 @@ def write_report(run: str | Path, benchmark: str | Path | None = None, sweep: st
         ("p", "GRANP's figures use the decoder's Gaussian with z at the mean of q(z | context), the context being "
               "training-split pairs stored in the checkpoint; constant velocity (cv) has a Gaussian spread per "
               "horizon fitted on the training split. Per-sample averaging:"),  # fmt: skip
-        ("table", *metrics_table(results)),
+        ("table", *table_one(results)),
         ("p", "Per-agent averaging (PiP's default):"),
-        ("table", *metrics_table([{**r["agent"], "model": r["model"]} for r in results])),
+        ("table", *table_one([{**r["agent"], "model": r["model"]} for r in results])),
     ]
     if bench is not None:
         blocks += [("h2", "Benchmark (the paper's Table I, same harness for every model)"),
-                   ("table", *metrics_table(bench["models"]))]  # fmt: skip
+                   ("table", *table_one(bench["models"]))]  # fmt: skip
     blocks.append(("h2", "Predictions on two test cases"))
     png = case_figure(model, split, figs / "cases", name)[0]
     blocks.append(("img", png, "history (grey), ground truth (yellow), predicted mean (red dashed), 95 % ellipses at 1-5 s"))
