@@ -87,3 +87,18 @@ def test_no_target_future_reaches_the_inputs(model, data):
         a, b = model.predict(clean), model.predict(dirty)
         torch.testing.assert_close(b.mean, a.mean)
         torch.testing.assert_close(b.weights, a.weights)
+
+
+def test_ego_subset_holds_the_samples_with_an_ego(data, tiny_prepared):
+    from granp.datasets.ego import ego_subset
+    from granp.evaluate import evaluate
+
+    split = data.split("test")
+    keep = np.flatnonzero(EgoSet(split).ego_row >= 0)
+    sub = ego_subset(split)
+    assert len(sub) == len(keep) > 0
+    a, b = split[keep[:7]], sub[np.arange(7)]
+    for key in ("hist", "fut", "nbr_hist", "nbr_mask", "nbr_cell", "adj", "vehicle", "frame"):
+        torch.testing.assert_close(b[key], a[key], msg=key)
+    r = evaluate("cv", tiny_prepared, "test", ego_only=True)
+    assert r["n_samples"] == len(keep) and "ego" in r["subset"]

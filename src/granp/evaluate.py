@@ -21,14 +21,19 @@ from granp.runs import load_checkpoint, resolve_device
 
 def evaluate(model: str, data: str | Path, split: str = "test", ckpt: str | Path | None = None,
              batch_size: int = 512, seed: int = 0, ablate: str | None = None, device: str | None = None,
-             progress: bool = False) -> dict:  # fmt: skip
+             progress: bool = False, ego_only: bool = False) -> dict:  # fmt: skip
     """Metrics of `model` on `split`; `ablate` (GRANP: deterministic, latent or context) knocks out one
     part of the neural process (see GRANP.set_ablation). `device`: where a trained model runs
-    (auto: cuda if this machine has one, else cpu; constant velocity always runs on the CPU)."""
+    (auto: cuda if this machine has one, else cpu; constant velocity always runs on the CPU).
+    `ego_only`: only the samples that have an ego (granp.datasets.ego; PiP's comparable subset)."""
     if model != "cv":
         model_class(model)  # fails clearly on an unknown name
     prepared = PreparedData(data)
     ds = prepared.split(split)
+    if ego_only:
+        from granp.datasets.ego import ego_subset
+
+        ds = ego_subset(ds)
     if len(ds) == 0:
         raise GranpError(f"{data}: the {split} split is empty")
     metrics = TrajectoryMetrics(prepared.protocol.rate_hz)
@@ -74,6 +79,8 @@ def evaluate(model: str, data: str | Path, split: str = "test", ckpt: str | Path
             extra.update(extras.compute())
         extra["checkpoint"], extra["device"] = str(ckpt), str(where)
     result = {"model": model, "split": split, "n_samples": len(ds), "horizons_s": HORIZONS_S, **metrics.compute(), **extra}
+    if ego_only:
+        result["subset"] = "samples with an ego (granp.datasets.ego)"
     result["inference_ms_per_1000"] = round(1000 * elapsed / len(ds) * 1000, 2)
     result["data_sha256"], result["seed"] = prepared.sha256, seed  # what a reuse of this result is checked against
     return result

@@ -35,6 +35,18 @@ def choose_egos(frames: dict, samples: dict, fut_steps: int) -> tuple[np.ndarray
     return ego_row, ego_cell
 
 
+def ego_subset(split: SampleSet) -> SampleSet:
+    """The samples of `split` that have an ego (the subset PiP's figures are comparable on), in order."""
+    ego_row, _ = choose_egos(split.frames, split.s, split.proto.fut_steps)
+    keep = np.flatnonzero(ego_row >= 0)
+    s, ptr = split.s, split.s["nbr_ptr"]
+    nbr = np.concatenate([np.arange(ptr[i], ptr[i + 1]) for i in keep]) if len(keep) else np.zeros(0, np.int64)
+    samples = {k: v[keep] for k, v in s.items() if k not in ("nbr_ptr", "nbr_row", "nbr_cell")}
+    samples["nbr_ptr"] = np.concatenate([[0], np.cumsum(ptr[keep + 1] - ptr[keep])]).astype(ptr.dtype)
+    samples["nbr_row"], samples["nbr_cell"] = s["nbr_row"][nbr], s["nbr_cell"][nbr]
+    return SampleSet(split.frames, samples, split.proto, f"{split.name} (with an ego)", split.has_future)
+
+
 class EgoSet(SampleSet):
     """A set of samples whose batches also hold `ego_fut` [B, 25, 2] (the ego's recorded future,
     relative to the target at t), `ego_mask` [B] and `ego_cell` [B, 2] (lon, lat cell in the grid)."""
