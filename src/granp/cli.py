@@ -129,8 +129,8 @@ def cmd_evaluate(args: argparse.Namespace) -> None:
     from granp.evaluate import evaluate, format_table, write_json
 
     result = evaluate(args.model, args.data, args.split, args.ckpt, seed=args.seed, ablate=args.ablate,
-                      device=args.device, progress=not args.quiet)  # fmt: skip
-    ablated = f", ablated: {args.ablate}" if args.ablate else ""
+                      device=args.device, progress=not args.quiet, ego_only=args.ego_only)  # fmt: skip
+    ablated = (f", ablated: {args.ablate}" if args.ablate else "") + (", those with an ego" if args.ego_only else "")
     print(f"{args.model} on the {args.split} split ({result['n_samples']} samples{ablated}), per-sample averaging:")
     print(format_table([result]))
     if args.json:
@@ -401,6 +401,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="GRANP: replace r* (deterministic) or z (latent) by its average over the split's scenes, or take "
                    "each scene's context from another scene (context: the same recording 60 s away)")  # fmt: skip
     p.add_argument("--device", default="auto", help="where a trained model runs: auto (cuda if there is a GPU, else cpu), cpu, cuda, cuda:1, ...")
+    p.add_argument("--ego-only", action="store_true", help="only the samples that have an ego (PiP's planning input; "
+                   "the nearest grid neighbour whose recorded future is complete)")  # fmt: skip
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_evaluate)
 
