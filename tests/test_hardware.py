@@ -50,7 +50,8 @@ def test_trainer_section_of_the_yaml(tmp_path):
 
 
 @pytest.mark.parametrize("option", [["--precision", "17"], ["--accelerator", "gpuu"], ["--devices", "two"],
-                                    ["--logger", "wandb"], ["--accelerator", "cuda"]])  # fmt: skip
+                                    ["--logger", "wandb"], ["--accelerator", "cuda"],
+                                    ["--accelerator", "cpu", "--devices", "2", "--strategy", "ddp"]])  # fmt: skip
 def test_bad_hardware_option_is_one_line_exit_2_and_writes_nothing(tiny_prepared, tmp_path, capsys, option):
     import torch
 
@@ -60,7 +61,7 @@ def test_bad_hardware_option_is_one_line_exit_2_and_writes_nothing(tiny_prepared
     code = main(["train", "--data", str(tiny_prepared), "--out", str(out), "--max-steps", "1", "--quiet", *option])
     assert code == 2
     err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and ("error:" in err[0]) and (option[1] in err[0]), err
+    assert len(err) == 1 and ("error:" in err[0]) and (option[-1] in err[0]), err
     assert not out.exists()
 
 

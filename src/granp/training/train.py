@@ -33,11 +33,17 @@ def make_trainer(cfg: TrainConfig, **kwargs) -> L.Trainer:
     """Lightning's Trainer with the hardware options of `cfg`; one that Lightning refuses (no such
     device here, a strategy that does not fit) is a GranpError naming the options."""
     hardware = {k: getattr(cfg, k) for k in ("accelerator", "devices", "strategy", "precision", "deterministic")}
+    asked = ", ".join(f"{k}={v}" for k, v in hardware.items())
     try:
-        return L.Trainer(**hardware, **kwargs)
+        trainer = L.Trainer(**hardware, **kwargs)
     except (ValueError, RuntimeError, TypeError, ImportError, MisconfigurationException) as exc:
-        asked = ", ".join(f"{k}={v}" for k, v in hardware.items())
         raise GranpError(f"trainer options ({asked}): {' '.join(str(exc).split())}") from None
+    if trainer.world_size > 1:
+        # The exact-resume loader (ResumableLoader) has no distributed sampler yet: refused rather than
+        # failing inside Lightning after the run folder is written.
+        raise GranpError(f"trainer options ({asked}): {trainer.world_size} processes; multi-process training "
+                         "is not supported yet, use one device")  # fmt: skip
+    return trainer
 
 
 def check_hardware(cfg: TrainConfig) -> None:
