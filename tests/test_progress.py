@@ -49,7 +49,7 @@ def test_evaluate_bar_over_batches_and_benchmark_line_per_model(tiny_prepared, t
     capsys.readouterr()
     assert main(["benchmark", "--data", str(tiny_prepared), "--models", "cv", "--out", str(tmp_path / "b")]) == 0
     assert "benchmark:" in term.getvalue() and "/1 [" in term.getvalue()
-    lines = [l for l in capsys.readouterr().out.splitlines() if l.startswith("cv: RMSE")]
+    lines = [line for line in capsys.readouterr().out.splitlines() if line.startswith("cv: RMSE")]
     import json
 
     r = json.loads((tmp_path / "b" / "benchmark.json").read_text())["models"][0]

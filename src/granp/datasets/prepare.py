@@ -89,7 +89,7 @@ def prepare(
     highd: str | Path,
     out: str | Path,
     recordings: list[int] | None = None,
-    proto: Protocol = Protocol(),
+    proto: Protocol | None = None,
     workers: int = 1,
     skip_bad: bool = False,
     log=print,
@@ -99,6 +99,7 @@ def prepare(
     a bar over recordings on stderr (when it is a terminal)."""
     from granp.progress import bar
 
+    proto = proto or Protocol()  # the paper's protocol
     highd, out = Path(highd), Path(out)
     available = list_recordings(highd)
     ids = available if recordings is None else recordings
