@@ -95,3 +95,15 @@ def test_cv_fit_spread(tiny_prepared):
     assert cv.cov.shape == (25, 2, 2)
     var = cv.cov.diagonal(dim1=-2, dim2=-1)
     assert (var[1:] >= var[:-1] - 1e-6).all()  # spread grows with the horizon
+
+
+def test_paper_context_batch_of_one_vehicle_is_skipped_not_a_crash(tiny_prepared):
+    data = PreparedData(tiny_prepared)
+    train = data.split("train")
+    model = GRANP(GranpOptions(hidden=8, heads=2, context_size=4), data.stats, data.protocol)
+    one_vehicle = np.flatnonzero(train.batch(np.arange(len(train)))["vehicle"].numpy() == int(train[0]["vehicle"]))[:10]
+    assert len(one_vehicle) == 10
+    assert model.training_loss(train.batch(one_vehicle), epoch=0) is None
+    spread = np.linspace(0, len(train) - 1, 40).astype(int)  # many vehicles: context pairs survive
+    out = model.training_loss(train.batch(spread), epoch=0)
+    assert torch.isfinite(out["loss"])

@@ -7,7 +7,8 @@ A model is an nn.Module with:
   statistics, protocol the prepared data's `Protocol`;
 - `setup_training(train_split, seed)`: anything fitted on the training split before
   training (called once, never for a loaded checkpoint);
-- `training_loss(batch, epoch) -> dict` with "loss" and further values to log;
+- `training_loss(batch, epoch) -> dict` with "loss" and further values to log
+  (None for a batch with nothing to learn from: the step is skipped);
 - `make_loader(split, batch_size, training, ...)` and `prediction_set(split)`: how
   batches are served (GRANP with scene context adds each scene's context to them);
 - `predict(batch)`: a prediction with `.mean` [B, T, 2] (metres, travel frame),

@@ -158,6 +158,8 @@ class GRANP(TrajectoryModel):
         if self.scene:
             return self.scene_training_loss(batch)
         context, target = self.split_training_batch(batch)
+        if not len(context["hist"]) or not len(target["hist"]):
+            return None  # every context pair shares a vehicle with a target (few vehicles): nothing to learn from
         pred, posterior, prior = self.training_forward(context, target)
         out = elbo_loss(pred, target["fut"], posterior, prior, self.options.kl_weight)
         return {"loss": out["loss"], "nll_nats": out["nll"], "kl_nats": out["kl"]}

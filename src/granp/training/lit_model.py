@@ -21,6 +21,8 @@ class LitModel(L.LightningModule):
 
     def training_step(self, batch, batch_idx):
         out = self.model.training_loss(batch, self.current_epoch)
+        if out is None:
+            return None  # Lightning skips the optimiser step
         n = len(batch["hist"])
         for key, value in out.items():
             self.log(f"train_{key}", value, prog_bar=key in ("loss", "kl_nats"), batch_size=n)
