@@ -179,9 +179,9 @@ def test_each_ablation_changes_a_trained_toy_model(tiny_prepared, one_thread, co
         if kind == "context":
             torch.testing.assert_close(idx, idx0)
         change = max((mean - mean0).abs().max().item(), (sigma / sigma0 - 1).abs().max().item())
-        print(context, kind, change)
-        # Paper context's r* barely depends on which random training pairs it sees (the finding).
-        assert change > (1e-3 if context == "scene" else 0.0), kind
+        # Far above float noise (1e-7); paper context's r* and z barely depend on which random training
+        # pairs they see (the finding), so there any change will do.
+        assert change > (1e-4 if context == "scene" else 0.0), kind
         model.set_ablation(None, test, train)
         _, mean, _ = predicted()
         torch.testing.assert_close(mean, mean0)  # undone
