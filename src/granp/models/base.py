@@ -20,11 +20,17 @@ checkpoint through nn.Module's get_extra_state / set_extra_state.
 
 from __future__ import annotations
 
+import torch
 from torch import nn
 
 
 class TrajectoryModel(nn.Module):
     Options: type
+
+    def register_history_stats(self, stats: dict) -> None:
+        """The training split's history z-score statistics as buffers, so they travel in the checkpoint."""
+        for name in ("hist_mean", "hist_std"):
+            self.register_buffer(name, torch.tensor(stats[name], dtype=torch.float32))
 
     def loader_batch_size(self, batch_size: int) -> int:
         """Samples per training batch from the loader, for `batch_size` targets."""

@@ -68,8 +68,7 @@ class GridLSTM(TrajectoryModel):
         super().__init__()
         o = self.options = options
         self.fut_steps = protocol.fut_steps
-        for name in ("hist_mean", "hist_std"):
-            self.register_buffer(name, torch.tensor(stats[name], dtype=torch.float32))
+        self.register_history_stats(stats)
         self.decoding = Decoding(o.decoding, stats, protocol)
         self.encoder = self.build_encoder()
         self.dyn_emb = torch.nn.Linear(o.encoder_size, o.dyn_embedding)

@@ -84,8 +84,7 @@ class GRANP(TrajectoryModel):
         hist_steps, fut_steps = protocol.hist_steps, protocol.fut_steps
         self.fut_steps, self.dt, self.cv_prior = fut_steps, 1.0 / protocol.rate_hz, o.cv_prior
         self.rate_hz = protocol.rate_hz
-        self.register_buffer("hist_mean", torch.tensor(stats["hist_mean"], dtype=torch.float32))
-        self.register_buffer("hist_std", torch.tensor(stats["hist_std"], dtype=torch.float32))
+        self.register_history_stats(stats)
         self.register_buffer("fut_mean", torch.tensor(stats["fut_mean"], dtype=torch.float32))
         self.register_buffer("fut_std", torch.tensor(stats["fut_std"], dtype=torch.float32))
         # RMS of the constant-velocity residual per future step and axis (training split).

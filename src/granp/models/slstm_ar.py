@@ -65,8 +65,7 @@ class SLSTMAR(TrajectoryModel):
         super().__init__()
         o = self.options = options
         self.fut_steps = protocol.fut_steps
-        for name in ("hist_mean", "hist_std"):
-            self.register_buffer(name, torch.tensor(stats[name], dtype=torch.float32))
+        self.register_history_stats(stats)
         self.decoding = Decoding(o.decoding, stats, protocol)
         self.pos_emb = nn.Linear(2, o.embedding)
         self.soc_emb = nn.Linear(LON_CELLS * LANES * o.hidden, o.social_embedding)
