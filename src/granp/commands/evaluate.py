@@ -1,0 +1,40 @@
+"""`granp evaluate`: RMSE, NLL and 95 % coverage of a model on a prepared split."""
+
+from __future__ import annotations
+
+import argparse
+
+from granp.cli_args import seed
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.description = (
+        "Evaluate a model on a prepared split: RMSE (m), NLL (nats, in metres and in feet) and the share "
+        "of ground truth inside the 95 %% ellipse at 1-5 s, averaged per sample and per agent, and by manoeuvre."
+    )
+    p.add_argument("--model", required=True, help="cv (constant velocity, no checkpoint) or a trained model's name (granp, ...), with --ckpt")
+    p.add_argument("--ckpt", default=None, help="checkpoint of a trained model")
+    p.add_argument("--data", required=True, help="prepared dataset folder")
+    p.add_argument("--split", default="test", choices=("train", "val", "test"), help="split to evaluate (default test)")
+    p.add_argument("--json", default=None, help="write the metrics to this JSON file")
+    p.add_argument("--seed", type=seed, default=0, help="seed of the z samples (default 0)")
+    p.add_argument("--ablate", default=None, choices=("deterministic", "latent", "context"),
+                   help="GRANP: replace r* (deterministic) or z (latent) by its average over the split's scenes, or take "
+                   "each scene's context from another scene (context: the same recording 60 s away)")  # fmt: skip
+    p.add_argument("--device", default="auto", help="where a trained model runs: auto (cuda if there is a GPU, else cpu), cpu, cuda, cuda:1, ...")
+    p.add_argument("--ego-only", action="store_true", help="only the samples that have an ego (PiP's planning input; "
+                   "the nearest grid neighbour whose recorded future is complete)")  # fmt: skip
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+
+
+def run(args: argparse.Namespace) -> None:
+    from granp.evaluate import evaluate, format_table, write_json
+
+    result = evaluate(args.model, args.data, args.split, args.ckpt, seed=args.seed, ablate=args.ablate,
+                      device=args.device, progress=not args.quiet, ego_only=args.ego_only)  # fmt: skip
+    ablated = (f", ablated: {args.ablate}" if args.ablate else "") + (", those with an ego" if args.ego_only else "")
+    print(f"{args.model} on the {args.split} split ({result['n_samples']} samples{ablated}), per-sample averaging:")
+    print(format_table([result]))
+    if args.json:
+        write_json(result, args.json)
+        print(f"wrote {args.json}")

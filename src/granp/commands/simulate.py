@@ -1,0 +1,42 @@
+"""`granp simulate`: highD-format recordings from Eclipse SUMO."""
+
+from __future__ import annotations
+
+import argparse
+
+from granp.cli_args import positive_float, positive_int, seed
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.description = (
+        "Run Eclipse SUMO on a two-way highway with highD's layout (a 420 m observed window in "
+        "the middle of a 2 km road) and write NN_tracks.csv, NN_tracksMeta.csv, NN_recordingMeta.csv and "
+        "NN_highway.png per recording, at 25 Hz. --profile sets the traffic: freeflow (constant demand, no bottleneck), "
+        "mixed (free flow, demand surges that break down at a lane drop downstream of the window, queues and recovery) "
+        "or congested (a standing queue with stop-and-go waves at the lane drop). Recordings of one call differ in "
+        "demand unless --flow fixes it. Recordings already finished in --out are kept on a rerun."
+    )
+    p.add_argument("--out", required=True, help="output folder")
+    p.add_argument("--recordings", type=positive_int, default=1, help="number of recordings (default 1)")
+    p.add_argument("--minutes", type=positive_float, default=15.0, help="recorded minutes per recording (default 15)")
+    p.add_argument("--seed", type=seed, default=0, help="random seed; the same seed gives byte-identical files (default 0)")
+    p.add_argument("--lanes-per-direction", type=int, choices=(2, 3), default=3, help="lanes per carriageway (default 3)")
+    p.add_argument("--profile", choices=("freeflow", "mixed", "congested"), default="mixed", help="traffic profile (default mixed)")
+    p.add_argument("--flow", type=positive_float, default=None, help="base demand in vehicles per hour per direction, overriding the profile's (default: spread over the profile's range)")
+    p.add_argument("--workers", type=positive_int, default=None, help="parallel simulations (default: number of cores)")
+    p.add_argument("--quiet", action="store_true", help="no progress bars")
+
+
+def run(args: argparse.Namespace) -> None:
+    from granp.datasets.simulated import DatasetConfig, simulate_dataset
+
+    cfg = DatasetConfig(
+        recordings=args.recordings,
+        minutes=args.minutes,
+        seed=args.seed,
+        lanes_per_direction=args.lanes_per_direction,
+        flow=args.flow,
+        profile=args.profile,
+    )
+    simulate_dataset(args.out, cfg, workers=args.workers, progress=not args.quiet)
+    print(f"wrote {cfg.recordings} recording(s) to {args.out}")
