@@ -50,8 +50,7 @@ def test_trainer_section_of_the_yaml(tmp_path):
 
 
 @pytest.mark.parametrize("option", [["--precision", "17"], ["--accelerator", "gpuu"], ["--devices", "two"],
-                                    ["--logger", "wandb"], ["--accelerator", "cuda"],
-                                    ["--accelerator", "cpu", "--devices", "2", "--strategy", "ddp"]])  # fmt: skip
+                                    ["--logger", "wandb"], ["--accelerator", "cuda"]])  # fmt: skip
 def test_bad_hardware_option_is_one_line_exit_2_and_writes_nothing(tiny_prepared, tmp_path, capsys, option):
     import torch
 

@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import argparse
 
-from granp.cli_args import add_trainer_arguments, positive_float, positive_int, seed, trainer_options
+from granp.cli_args import (add_budget_arguments, add_trainer_arguments, budget_options, positive_float, positive_int, seed,
+                             trainer_options)  # fmt: skip
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -19,7 +20,6 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", required=True, help="run folder")
     p.add_argument("--config", default=None, help="YAML file: training options and the model's `options:` (see README)")
     p.add_argument("--max-epochs", type=positive_int, default=None, help="epochs (default 100)")
-    p.add_argument("--max-steps", type=positive_int, default=None, help="stop after this many optimiser steps")
     p.add_argument("--max-minutes", type=positive_float, default=None, help="stop after this much training time")
     p.add_argument("--checkpoint-every", type=positive_int, default=None,
                    help="save the resume point checkpoints/last.ckpt every N steps (default 200), besides every epoch's end")
@@ -34,6 +34,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "starts fresh",
     )
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    add_budget_arguments(p)
     add_trainer_arguments(p)
 
 
@@ -41,11 +42,14 @@ def run(args: argparse.Namespace) -> None:
     from granp.config import TrainConfig
     from granp.training.train import train
 
-    cfg = TrainConfig.load(args.config, max_epochs=args.max_epochs, max_steps=args.max_steps, max_minutes=args.max_minutes,
-                           seed=args.seed, checkpoint_every_n_steps=args.checkpoint_every, **trainer_options(args))  # fmt: skip
+    cfg = TrainConfig.load(args.config, max_epochs=args.max_epochs, max_minutes=args.max_minutes, seed=args.seed,
+                           checkpoint_every_n_steps=args.checkpoint_every, **budget_options(args), **trainer_options(args))  # fmt: skip
     if args.init:
         from granp.training.init import init_config
 
         cfg = init_config(cfg, args.init)
     best = train(args.data, args.out, cfg, resume=args.resume, progress=not args.quiet)
-    print(f"best checkpoint: {best}")
+    from lightning.pytorch.utilities.rank_zero import rank_zero_only
+
+    if rank_zero_only.rank == 0:  # under DDP every process runs this command; one reports
+        print(f"best checkpoint: {best}")

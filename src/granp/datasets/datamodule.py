@@ -1,7 +1,10 @@
 """Lightning data module over a prepared dataset folder.
 
 With `model` set, its `make_loader` serves the batches (GRANP with scene context adds
-each scene's context); without, plain sample batches.
+each scene's context); without, plain sample batches. Under several processes (DDP)
+each process serves its own share of every loader (prepared.shard_loader: training
+batches of the (seed, epoch) order dealt round, evaluation batches without padding),
+so the Trainer must not add a DistributedSampler: `use_distributed_sampler=False`.
 """
 
 from __future__ import annotations
@@ -10,17 +13,17 @@ from pathlib import Path
 
 import lightning
 
-from granp.datasets.prepared import PreparedData, make_loader
+from granp.datasets.prepared import PreparedData, make_loader, shard_loader
 from granp.datasets.protocol import SPLITS, Protocol
 
 
 class PreparedDataModule(lightning.LightningDataModule):
-    """Lightning data module over a prepared dataset folder."""
+    """Lightning data module over a prepared dataset folder; `trainer.predict` predicts `predict_split`."""
 
     def __init__(self, root: str | Path, batch_size: int = 128, seed: int = 0, num_workers: int = 0,
-                 expect_protocol: Protocol | None = None, drop_last: bool = False):  # fmt: skip
+                 expect_protocol: Protocol | None = None, drop_last: bool = False, predict_split: str = "test"):  # fmt: skip
         super().__init__()
-        self.drop_last = drop_last
+        self.drop_last, self.predict_split = drop_last, predict_split
         self.root, self.batch_size, self.seed, self.num_workers = Path(root), batch_size, seed, num_workers
         self.expect_protocol = expect_protocol
         self.data: PreparedData | None = None
@@ -32,10 +35,14 @@ class PreparedDataModule(lightning.LightningDataModule):
             self.splits = {name: self.data.split(name) for name in SPLITS}
 
     def _loader(self, name: str, training: bool):
-        split = self.splits[name]
+        split, drop_last = self.splits[name], training and self.drop_last
         if self.model is None:
-            return make_loader(split, self.batch_size, training, self.seed, self.num_workers, training and self.drop_last)
-        return self.model.make_loader(split, self.batch_size, training, self.seed, self.num_workers, training and self.drop_last)
+            loader = make_loader(split, self.batch_size, training, self.seed, self.num_workers, drop_last)
+        else:
+            loader = self.model.make_loader(split, self.batch_size, training, self.seed, self.num_workers, drop_last)
+        if self.trainer is None:
+            return loader
+        return shard_loader(loader, self.trainer.global_rank, self.trainer.world_size)
 
     def train_dataloader(self):
         return self._loader("train", True)
@@ -45,3 +52,6 @@ class PreparedDataModule(lightning.LightningDataModule):
 
     def test_dataloader(self):
         return self._loader("test", False)
+
+    def predict_dataloader(self):
+        return self._loader(self.predict_split, False)

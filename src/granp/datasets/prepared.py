@@ -9,6 +9,7 @@ frame, relative to the target's position at t; models normalise with `stats`.
 from __future__ import annotations
 
 import hashlib
+import itertools
 import json
 from pathlib import Path
 
@@ -312,21 +313,24 @@ class EpochShuffle:
 
 
 class _EpochSampler(torch.utils.data.Sampler):
-    """Serves `order.batches(epoch)` from batch `skip` on; Lightning sets the epoch (set_epoch)."""
+    """Serves this process's share of `order.batches(epoch)` from batch `skip` on; Lightning sets the epoch
+    (set_epoch). Of `world` processes, process `rank` takes every world-th batch from batch `rank`, and each
+    the same number (len(order) // world), so the processes step together and one state resumes them all."""
 
     def __init__(self, order):
         self.order, self.epoch, self.skip = order, 0, 0
+        self.rank, self.world = 0, 1
 
     def set_epoch(self, epoch: int) -> None:
         if epoch != self.epoch:
             self.epoch, self.skip = epoch, 0
 
     def __len__(self) -> int:
-        return len(self.order)
+        return len(self.order) // self.world
 
     def __iter__(self):
         skip, self.skip = self.skip, 0
-        yield from self.order.batches(self.epoch)[skip:]
+        yield from self.order.batches(self.epoch)[self.rank :: self.world][skip : len(self)]
 
 
 class ResumableLoader(torch.utils.data.DataLoader):
@@ -354,3 +358,40 @@ class ResumableLoader(torch.utils.data.DataLoader):
     def load_state_dict(self, state: dict) -> None:
         self.order_sampler.epoch, self.order_sampler.skip = int(state["epoch"]), int(state["served"])
         self.served = self.order_sampler.skip
+
+    def shard(self, rank: int, world: int) -> "ResumableLoader":
+        """Serve process `rank`'s share of every epoch (of `world` processes; see _EpochSampler)."""
+        if len(self.order_sampler.order) < world:
+            raise GranpError(f"{len(self.order_sampler.order)} training batches per epoch for {world} processes: "
+                             "every process needs one; use a smaller batch or fewer devices")  # fmt: skip
+        self.order_sampler.rank, self.order_sampler.world = rank, world
+        return self
+
+
+class BatchShard(torch.utils.data.Sampler):
+    """Process `rank`'s share of the batches of `batches` (a sampler that yields batches): every world-th
+    from batch `rank`. Nothing is padded or repeated, so metrics gathered over the processes count every
+    sample once."""
+
+    def __init__(self, batches, rank: int, world: int):
+        self.batches, self.rank, self.world = batches, rank, world
+
+    def __len__(self) -> int:
+        return len(range(self.rank, len(self.batches), self.world))
+
+    def __iter__(self):
+        yield from itertools.islice(self.batches, self.rank, None, self.world)
+
+
+def shard_loader(loader, rank: int, world: int):
+    """This process's share of a loader from `make_loader` or a model's `make_loader` (training: a
+    ResumableLoader; evaluation: a DataLoader whose sampler yields batches), `world` processes in all."""
+    if world == 1:
+        return loader
+    if isinstance(loader, ResumableLoader):
+        return loader.shard(rank, world)
+    if len(loader.sampler) < world:
+        raise GranpError(f"{len(loader.sampler)} evaluation batches of the {getattr(loader.dataset, 'name', '')} split "
+                         f"for {world} processes: every process needs one; use a smaller batch or fewer devices")  # fmt: skip
+    return torch.utils.data.DataLoader(loader.dataset, sampler=BatchShard(loader.sampler, rank, world), batch_size=None,
+                                       collate_fn=loader.collate_fn, num_workers=loader.num_workers)  # fmt: skip

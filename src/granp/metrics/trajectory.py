@@ -2,6 +2,10 @@
 
 A prediction is anything with `.mean` [B, T, 2] (the point prediction, metres),
 `.nll(y)` [B, T] (nats, metres) and `.inside(y)` [B, T] (inside its 95 % region).
+
+The accumulators are torchmetrics Metrics with list states ("cat"): under several
+processes (DDP) `compute()` gathers every process's samples first, so each process
+gets the figures of the whole split.
 """
 
 from __future__ import annotations
@@ -10,6 +14,7 @@ import math
 
 import numpy as np
 import torch
+import torchmetrics
 
 from granp.datasets.protocol import FT, LAT_KEEP
 
@@ -22,25 +27,52 @@ def horizon_steps(rate_hz: int = 5) -> list[int]:
     return [h * rate_hz - 1 for h in HORIZONS_S]
 
 
-class TrajectoryMetrics:
+def squared_error(pred, fut: torch.Tensor, steps: list[int]) -> torch.Tensor:
+    """Squared distance of the point prediction from the truth at `steps`, [B, len(steps)], float64."""
+    return ((pred.mean[:, steps] - fut[:, steps]) ** 2).sum(-1).double()
+
+
+class SampleStates(torchmetrics.Metric):
+    """A Metric whose states are per-sample tensors, concatenated across batches and processes."""
+
+    full_state_update = False
+
+    def __init__(self, names: tuple[str, ...]):
+        super().__init__()
+        self.names = names
+        for name in names:
+            self.add_state(name, default=[], dist_reduce_fx="cat")
+
+    def _append(self, **values: torch.Tensor) -> None:
+        for name, value in values.items():
+            getattr(self, name).append(value.detach())
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        """Every state as one numpy array over all samples seen (after the processes' gather)."""
+        out = {}
+        for name in self.names:
+            value = getattr(self, name)  # a list before the gather, one tensor after it
+            value = torch.cat(value) if isinstance(value, list) else value
+            out[name] = value.cpu().numpy()
+        return out
+
+
+class TrajectoryMetrics(SampleStates):
     """Accumulates per-sample errors at the horizons; `compute()` averages them."""
 
     def __init__(self, rate_hz: int = 5):
+        super().__init__(("sq_err", "nll", "inside", "agent", "lat"))
         self.steps = horizon_steps(rate_hz)
-        self.sq_err, self.nll, self.inside, self.agent, self.lat = [], [], [], [], []
 
     @torch.no_grad()
     def update(self, pred, fut: torch.Tensor, batch: dict) -> None:
         s = self.steps
-        self.sq_err.append(((pred.mean[:, s] - fut[:, s]) ** 2).sum(-1).double().cpu().numpy())
-        self.nll.append(pred.nll(fut)[:, s].double().cpu().numpy())
-        self.inside.append(pred.inside(fut)[:, s].cpu().numpy())
-        self.agent.append(torch.stack([batch["recording"], batch["vehicle"]], -1).cpu().numpy())
-        self.lat.append(batch["lat_label"].cpu().numpy())
+        self._append(sq_err=squared_error(pred, fut, s), nll=pred.nll(fut)[:, s].double(), inside=pred.inside(fut)[:, s],
+                     agent=torch.stack([batch["recording"], batch["vehicle"]], -1), lat=batch["lat_label"])  # fmt: skip
 
     def compute(self) -> dict:
-        sq, nll, inside = (np.concatenate(x) for x in (self.sq_err, self.nll, self.inside))
-        agent, lat = np.concatenate(self.agent), np.concatenate(self.lat)
+        a = self.arrays()
+        sq, nll, inside, agent, lat = (a[k] for k in self.names)
         out = _summary(sq, nll, inside)
         _, groups = np.unique(agent, axis=0, return_inverse=True)
         groups = groups.ravel()

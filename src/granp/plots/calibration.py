@@ -9,7 +9,7 @@ import numpy as np
 from granp.datasets.prepared import make_loader
 from granp.datasets.protocol import LAT_KEEP, LAT_LEFT, LAT_RIGHT, LON_BRAKE
 from granp.metrics.calibration import CoverageCurve
-from granp.metrics.trajectory import HORIZONS_S, horizon_steps
+from granp.metrics.trajectory import HORIZONS_S, horizon_steps, squared_error
 from granp.plots.common import pyplot, save_figure
 
 MANOEUVRES = ("lane keep", "left", "right", "brake")
@@ -23,7 +23,7 @@ def calibration_data(model, split, batch_size: int = 1024) -> dict:
     for batch in make_loader(split, batch_size, shuffle=False):
         pred = model.predict(batch)
         curve.update(pred, batch["fut"])
-        sq.append(((pred.mean[:, steps] - batch["fut"][:, steps]) ** 2).sum(-1).double().numpy())
+        sq.append(squared_error(pred, batch["fut"], steps).numpy())
         lat.append(batch["lat_label"].numpy())
         lon.append(batch["lon_label"].numpy())
     sq, lat, lon = np.concatenate(sq), np.concatenate(lat), np.concatenate(lon)
