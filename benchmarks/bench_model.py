@@ -23,8 +23,10 @@ import numpy as np
 import torch
 
 from granp.config import TrainConfig
+from granp.datasets.context import CONTEXTS
 from granp.datasets.prepared import PreparedData
-from granp.models.granp import GRANP, GranpOptions
+from granp.models.granp import GranpOptions
+from granp.models.registry import build_model
 
 
 def main() -> None:
@@ -34,7 +36,7 @@ def main() -> None:
     ap.add_argument("--heads", type=int, default=GranpOptions.heads)
     ap.add_argument("--steps", type=int, default=30)
     ap.add_argument("--profile", action="store_true")
-    ap.add_argument("--context", default="paper", choices=("paper", "scene"))
+    ap.add_argument("--context", default=GranpOptions.context, choices=CONTEXTS)
     args = ap.parse_args()
     cfg = TrainConfig(options={"hidden": args.hidden, "heads": args.heads, "context": args.context})
     opts = GranpOptions(**cfg.options)
@@ -42,7 +44,7 @@ def main() -> None:
 
     data = PreparedData(args.data)
     train, test = data.split("train"), data.split("test")
-    model = GRANP(opts, data.stats, data.protocol)
+    model = build_model("granp", opts, data.stats, data.protocol)
     model.setup_training(train, seed=0)
     print(f"parameters: {sum(p.numel() for p in model.parameters())}")
     opt = torch.optim.Adam(model.parameters(), lr=cfg.lr)

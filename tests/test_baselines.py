@@ -13,7 +13,7 @@ from granp.distributions import BivariateGaussian, GaussianMixture
 from granp.evaluate import evaluate
 from granp.runs import load_checkpoint
 from granp.layers.social_pooling import CELL_LENGTH_M, lane_grid_index, social_tensor
-from granp.models.registry import model_class
+from granp.models.registry import build_model, model_class
 from granp.training.train import train
 
 BASELINES = ["slstm", "slstm_ar", "cslstm", "nlslstm", "sgan"]
@@ -28,8 +28,7 @@ def data(tiny_prepared):
 
 
 def _model(name, data, **kw):
-    cls = model_class(name)
-    model = cls(cls.Options(**{**TINY[name], **kw}), data.stats, data.protocol)
+    model = build_model(name, model_class(name).Options(**{**TINY[name], **kw}), data.stats, data.protocol)
     model.setup_training(data.split("train"), seed=0)
     return model
 
@@ -198,7 +197,7 @@ def test_save_and_load(name, trained, data):
     torch.testing.assert_close(again.nll(batch["fut"]), pred.nll(batch["fut"]))
     # The weights came from the file: an untrained model of the same options predicts otherwise.
     torch.manual_seed(123)
-    fresh = model_class(name)(type(module.model.options)(**TINY[name]), data.stats, data.protocol).eval()
+    fresh = build_model(name, type(module.model.options)(**TINY[name]), data.stats, data.protocol).eval()
     assert not torch.allclose(fresh.predict(batch).mean, pred.mean)
     fresh.load_state_dict(module.model.state_dict())
     torch.testing.assert_close(fresh.predict(batch).mean, pred.mean)

@@ -7,7 +7,8 @@ from granp.layers.conv_mlp import ConvMLP
 from granp.layers.gat import GATLayer
 from granp.losses.elbo import elbo_loss
 from granp.models.cv import ConstantVelocity, cv_extrapolation
-from granp.models.granp import GRANP, GranpOptions
+from granp.models.granp import GranpOptions
+from granp.models.registry import build_model
 
 
 def test_gat_attention_respects_adjacency():
@@ -49,7 +50,7 @@ def test_cv_is_exact_for_constant_velocity():
 
 
 def _model(data, **kw):
-    model = GRANP(GranpOptions(hidden=16, heads=2, eval_context_size=20, **kw), data.stats, data.protocol)
+    model = build_model("granp", GranpOptions(hidden=16, heads=2, eval_context_size=20, **kw), data.stats, data.protocol)
     model.setup_training(data.split("train"), seed=0)
     return model
 
@@ -100,7 +101,7 @@ def test_cv_fit_spread(tiny_prepared):
 def test_paper_context_batch_of_one_vehicle_is_skipped_not_a_crash(tiny_prepared):
     data = PreparedData(tiny_prepared)
     train = data.split("train")
-    model = GRANP(GranpOptions(hidden=8, heads=2, context_size=4), data.stats, data.protocol)
+    model = build_model("granp", GranpOptions(hidden=8, heads=2, context_size=4), data.stats, data.protocol)
     one_vehicle = np.flatnonzero(train.batch(np.arange(len(train)))["vehicle"].numpy() == int(train[0]["vehicle"]))[:10]
     assert len(one_vehicle) == 10
     assert model.training_loss(train.batch(one_vehicle), epoch=0) is None

@@ -11,7 +11,7 @@ from conftest import TINY_MODEL_OPTIONS
 
 from granp.config import TrainConfig
 from granp.datasets.prepared import PreparedData
-from granp.models.registry import _models, model_class
+from granp.models.registry import _models, build_model, model_class
 from granp.runs import load_checkpoint, read_checkpoint
 from granp.training.train import train
 
@@ -27,8 +27,8 @@ def data(tiny_prepared):
 
 
 def _fresh(name, data, options=None):
-    cls = model_class(name)
-    return cls(cls.Options(**(options if options is not None else TINY_MODEL_OPTIONS[name])), data.stats, data.protocol)
+    options = model_class(name).Options(**(options if options is not None else TINY_MODEL_OPTIONS[name]))
+    return build_model(name, options, data.stats, data.protocol)
 
 
 def _first(loader):

@@ -10,7 +10,8 @@ from granp.cli import main
 from granp.datasets.prepared import PreparedData
 from granp.datasets.protocol import Protocol
 from granp.datasets.scenes import SceneBatches, SceneIndex, SceneOptions, SceneSet, split_vehicle_rows
-from granp.models.granp import GRANP, GranpOptions
+from granp.models.granp import GranpOptions
+from granp.models.registry import build_model
 
 
 def _frames(tracks):
@@ -97,7 +98,7 @@ def _check_causal(ds, batch, train_only: np.ndarray | None):
 
 
 def _tiny_model(data, **kw):
-    model = GRANP(GranpOptions(hidden=16, heads=2, eval_context_size=20, z_samples=2, **kw), data.stats, data.protocol)
+    model = build_model("granp", GranpOptions(hidden=16, heads=2, eval_context_size=20, z_samples=2, **kw), data.stats, data.protocol)
     model.setup_training(data.split("train"), seed=0)
     return model
 

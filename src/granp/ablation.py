@@ -71,11 +71,15 @@ def format_ablation(result: dict) -> str:
 @torch.no_grad()
 def context_adaptation(ckpt: str | Path, data: str | Path, split: str = "test", batch_size: int = 512) -> dict:
     """Predicted spread and actual error at 5 s in quartiles of the scene context's constant-velocity error."""
-    from granp.datasets.scenes import SceneBatches, SceneIndex, SceneOptions, SceneSet
+    from granp.datasets.context import SceneContext
+    from granp.datasets.scenes import SceneBatches
 
     model = load_checkpoint(ckpt, "granp").model
     ds = PreparedData(data).split(split)
-    sets = SceneSet(ds, SceneIndex(ds.frames, ds.proto, model.scene_options()))
+    # The scene's windows measure how traffic behaved around each target, whatever the model's own context.
+    scenes = SceneContext(model.options, ds.proto)
+    sets = scenes.prediction_set(ds)
+    own = sets if model.options.context == "scene" else model.prediction_set(ds)
     dt, steps = 1.0 / ds.proto.rate_hz, ds.proto.fut_steps
     err, spread, sq, inside = [], [], [], []
     for idx in SceneBatches(sets.keys, batch_size):
@@ -85,7 +89,7 @@ def context_adaptation(ckpt: str | Path, data: str | Path, split: str = "test", 
         res = b["ctx_fut"][..., -1, :] - cv_extrapolation(hist, steps, dt)[:, -1].view(*full.shape, 2)
         e2 = (res.pow(2).sum(-1) * full).sum(1) / full.sum(1).clamp_min(1)
         e = torch.where(full.any(1), e2.sqrt(), torch.nan)
-        g = model.predict(b)
+        g = model.predict(b if own is sets else own[idx])
         err.append(e[b["scene"]].numpy())
         spread.append(g.cov[:, -1].diagonal(dim1=-2, dim2=-1).sum(-1).sqrt().numpy())
         sq.append((g.mean[:, -1] - b["fut"][:, -1]).pow(2).sum(-1).numpy())
@@ -100,4 +104,4 @@ def context_adaptation(ckpt: str | Path, data: str | Path, split: str = "test", 
         out.append({"quartile": i + 1, "n_samples": int(sel.sum()), "context_cv_error_m": float(err[sel].mean()),
                     "spread_m": float(spread[sel].mean()), "rmse_m": float(np.sqrt(sq[sel].mean())),
                     "coverage95": float(inside[sel].mean())})  # fmt: skip
-    return {"quartiles": out, "without_context": int((~ok).sum()), "scene_options": model.scene_options().__dict__}
+    return {"quartiles": out, "without_context": int((~ok).sum()), "scene_options": scenes.options.__dict__}

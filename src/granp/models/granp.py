@@ -1,12 +1,15 @@
 """GRANP: the recurrent graph embedding, deterministic and latent paths, Gaussian decoder.
 
-Two readings of the context set (option `context`):
+Three readings of the context set (option `context`; the harness builds the context
+source, granp.datasets.context, and passes it in):
 
 - `paper`: pairs of training vehicles drawn at random (at training from the batch,
   at evaluation a fixed set stored in the checkpoint), as the paper reads it;
 - `scene`: the causal context of each target's own scene (granp.datasets.scenes,
   granp.models.scene_context): windows of the vehicles around it over the last
-  seconds, with their observed errors against constant velocity; one z per scene.
+  seconds, with their observed errors against constant velocity; one z per scene;
+- `similar`: each target's k training pairs nearest to its history, read as windows
+  of a one-target scene (the same encoder, attention and latent path as `scene`).
 """
 
 from __future__ import annotations
@@ -27,9 +30,7 @@ from granp.models.embedding import RecurrentGraphEmbedding
 from granp.models.latent_path import LatentPath
 from granp.models.scene_context import SceneAttention, SceneLatent, WindowEncoder, offset_features
 
-CONTEXTS = ("paper", "scene")
 ABLATIONS = ("deterministic", "latent", "context")
-ABLATION_SHIFT_S = 60.0  # the context ablation takes each scene's context from this far away in time
 
 
 @dataclass
@@ -64,26 +65,31 @@ class GranpOptions:
     eval_context_size: int = 256  # fixed context set from the training split for validation and evaluation
     z_samples: int = 8  # z samples for the sample-averaged NLL at evaluation
     kl_weight: float = 1.0
-    context: str = "paper"  # paper | scene (see the module docstring)
+    context: str = "paper"  # paper | scene | similar (see the module docstring)
     scene_window_s: float = 10.0  # scene: reference steps of the windows reach this far back from t
     scene_ref_every_s: float = 2.0  # scene: spacing of the reference steps
     scene_range_m: float = 300.0  # scene: a target attends to windows within this longitudinal distance
     scene_max_pairs: int = 256  # scene: windows per scene at most
     scene_targets: int = 16  # scene: targets per scene in a training batch at most
+    similar_k: int = 32  # similar: nearest training pairs per target
+    similar_bank: int = 8192  # similar: training pairs in the bank (stored in the checkpoint)
 
 
 class GRANP(TrajectoryModel):
     Options = GranpOptions
+    takes_context_source = True  # the harness passes one in (granp.models.registry.build_model)
+    has_attention = True
+    ablations = ABLATIONS
 
-    def __init__(self, options: GranpOptions, stats: dict, protocol):
+    def __init__(self, options: GranpOptions, stats: dict, protocol, context_source):
         super().__init__()
         o = self.options = options
-        if o.context not in CONTEXTS:
-            raise GranpError(f"option context: '{o.context}' is not one of {', '.join(CONTEXTS)}")
+        if context_source.name != o.context:
+            raise GranpError(f"option context: '{o.context}', but a '{context_source.name}' context source was given")
+        self.context_source = context_source
         hidden, heads = o.hidden, o.heads
         hist_steps, fut_steps = protocol.hist_steps, protocol.fut_steps
         self.fut_steps, self.dt, self.cv_prior = fut_steps, 1.0 / protocol.rate_hz, o.cv_prior
-        self.rate_hz = protocol.rate_hz
         self.register_history_stats(stats)
         self.register_buffer("fut_mean", torch.tensor(stats["fut_mean"], dtype=torch.float32))
         self.register_buffer("fut_std", torch.tensor(stats["fut_std"], dtype=torch.float32))
@@ -101,57 +107,36 @@ class GRANP(TrajectoryModel):
         # Set by set_ablation for `granp evaluate --ablate`: which part is replaced, and by what.
         self.ablation: str | None = None
         self.ablation_value: torch.Tensor | None = None
-        # Training-split pairs only, drawn with the run's seed; travels in the checkpoint.
-        self.eval_context: dict | None = None
         self._ctx_cache: ContextRepresentation | None = None
 
     # -- harness interface ----------------------------------------------------------------
     @property
     def scene(self) -> bool:
-        return self.options.context == "scene"
+        """Batches carry their own context windows (scene and similar context), not a stored set."""
+        return self.options.context != "paper"
+
+    @property
+    def eval_context(self) -> dict | None:
+        """Paper context: the stored set of training-split pairs (drawn with the run's seed; in the checkpoint)."""
+        return getattr(self.context_source, "pairs", None)
 
     def loader_batch_size(self, batch_size: int) -> int:
-        return batch_size if self.scene else batch_size + self.options.context_size
-
-    def scene_options(self):
-        from granp.datasets.scenes import SceneOptions
-
-        o = self.options
-        return SceneOptions(o.scene_window_s, o.scene_ref_every_s, o.scene_max_pairs)
+        return self.context_source.training_batch_size(batch_size)
 
     def prediction_set(self, split):
         """`split` as a set whose batches carry their context (scene: every vehicle's observed past)."""
-        if not self.scene:
-            return split
-        from granp.datasets.scenes import SceneIndex, SceneSet
-
-        shift = int(round(ABLATION_SHIFT_S * self.rate_hz)) if self.ablation == "context" else 0
-        return SceneSet(split, SceneIndex(split.frames, split.proto, self.scene_options()), shift)
+        return self.context_source.prediction_set(split, self.ablation)
 
     def make_loader(self, split, batch_size: int, training: bool, seed: int = 0, num_workers: int = 0,
                     drop_last: bool = False):  # fmt: skip
-        """Training: batches of scenes whose context holds training vehicles only; else whole scenes in order.
-        Scene batches vary in size (whole scene chunks), so drop_last is for paper context only."""
-        if not self.scene:
-            return super().make_loader(split, batch_size, training, seed, num_workers, drop_last)
-        from granp.datasets.prepared import ResumableLoader, _identity
-        from granp.datasets.scenes import SceneBatches, SceneIndex, SceneSet, split_vehicle_rows
-
-        if training:
-            index = SceneIndex(split.frames, split.proto, self.scene_options(), allowed=split_vehicle_rows(split))
-            ds = SceneSet(split, index)
-            return ResumableLoader(ds, SceneBatches(ds.keys, batch_size, self.options.scene_targets, seed), num_workers)
-        ds = self.prediction_set(split)
-        return torch.utils.data.DataLoader(ds, sampler=SceneBatches(ds.keys, batch_size), batch_size=None,
-                                           collate_fn=_identity, num_workers=num_workers)  # fmt: skip
+        """Batches as the context source serves them (see granp.datasets.context)."""
+        return self.context_source.loader(split, batch_size, training, seed, num_workers, drop_last, self.ablation)
 
     def setup_training(self, train_split, seed: int) -> None:
-        from granp.datasets.prepared import ContextSampler
-
         scale = residual_cov(train_split, seed=seed).diagonal(dim1=-2, dim2=-1).sqrt().clamp_min(1e-3)
         self.residual_scale.copy_(scale)
-        if not self.scene:
-            self.set_context(ContextSampler(train_split, self.options.eval_context_size, seed).draw())
+        self.context_source.fit(train_split, seed)
+        self._ctx_cache = None
 
     def training_loss(self, batch: dict, epoch: int) -> dict:
         if self.scene:
@@ -178,7 +163,8 @@ class GRANP(TrajectoryModel):
         return {"loss": out["loss"], "nll_nats": out["nll"], "kl_nats": out["kl"] / n_scenes, "scenes": float(n_scenes)}
 
     def set_context(self, context: dict) -> None:
-        self.eval_context = {k: v.detach().clone() for k, v in context.items()}
+        """Paper context: replace the stored set."""
+        self.context_source.pairs = {k: v.detach().clone() for k, v in context.items()}
         self._ctx_cache = None
 
     def context(self) -> ContextRepresentation:
@@ -202,10 +188,10 @@ class GRANP(TrajectoryModel):
         return ZSampleNLL(self, protocol.rate_hz, seed)
 
     def get_extra_state(self):
-        return {"eval_context": self.eval_context}
+        return self.context_source.state()
 
     def set_extra_state(self, state):
-        self.eval_context = state.get("eval_context")
+        self.context_source.load_state(state)
         self._ctx_cache = None
 
     # -- pieces ---------------------------------------------------------------------------
@@ -328,8 +314,6 @@ class GRANP(TrajectoryModel):
         Paper context (one stored set): scenes are context sets drawn from the training split
         for the latent ablation, and another draw replaces the stored set for the context one.
         """
-        from granp.datasets.prepared import ContextSampler
-
         if kind not in (None, *ABLATIONS):
             raise GranpError(f"--ablate: '{kind}' is not one of {', '.join(ABLATIONS)}")
         if self.ablation == "context" and not self.scene:
@@ -338,9 +322,9 @@ class GRANP(TrajectoryModel):
         if kind == "context":
             if not self.scene:
                 self._stored_context = self.eval_context
-                self.set_context(ContextSampler(train_split, self.options.eval_context_size, seed + 10_000).draw())
+                self.set_context(self.context_source.draw(train_split, seed + 10_000))
         elif kind == "latent" and not self.scene:
-            draws = [ContextSampler(train_split, self.options.eval_context_size, seed + 10_000 + i).draw() for i in range(16)]
+            draws = [self.context_source.draw(train_split, seed + 10_000 + i) for i in range(16)]
             self.ablation_value = torch.stack([self.encode_context(c).prior.mean for c in draws]).mean(0)
         elif kind is not None:
             total, count = 0.0, 0
@@ -385,7 +369,9 @@ class ZSampleNLL:
 
     def compute(self) -> dict:
         o = self.model.options
-        if self.model.scene:
+        if o.context == "similar":
+            context = f"each target's {o.similar_k} nearest of {o.similar_bank} training-split pairs (by history)"
+        elif self.model.scene:
             context = (f"each scene's causal context: windows of every vehicle of the recording and direction at "
                        f"reference steps every {o.scene_ref_every_s:g} s over the last {o.scene_window_s:g} s, "
                        f"no state after t, attended within +-{o.scene_range_m:g} m")  # fmt: skip

@@ -40,3 +40,13 @@ def model_options(name: str, values: dict):
     except (ValueError, TypeError, GranpError) as exc:  # types, or an option dataclass's own checks
         raise GranpError(f"model '{name}': {exc}") from None
     return options
+
+
+def build_model(name: str, options, stats: dict, protocol):
+    """A model as the harness builds it: with what it is given from outside (GRANP: its context source)."""
+    cls = model_class(name)
+    if getattr(cls, "takes_context_source", False):
+        from granp.datasets.context import context_source
+
+        return cls(options, stats, protocol, context_source(options, protocol))
+    return cls(options, stats, protocol)

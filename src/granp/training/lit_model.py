@@ -7,7 +7,7 @@ import torch
 
 from granp.datasets.protocol import Protocol
 from granp.metrics.trajectory import TrajectoryMetrics
-from granp.models.registry import model_class, model_options
+from granp.models.registry import build_model, model_options
 
 
 class LitModel(L.LightningModule):
@@ -15,8 +15,7 @@ class LitModel(L.LightningModule):
         super().__init__()
         self.save_hyperparameters()
         self.config = config
-        cls = model_class(config["model"])
-        self.model = cls(model_options(config["model"], config["options"]), stats, Protocol(**protocol))
+        self.model = build_model(config["model"], model_options(config["model"], config["options"]), stats, Protocol(**protocol))
         self._val_metrics: TrajectoryMetrics | None = None
 
     def training_step(self, batch, batch_idx):
