@@ -121,6 +121,38 @@ def test_scene_context_leakage_every_split(tiny_prepared):
     assert (~train_rows[rows]).any()
 
 
+def test_similar_context_nearest_allowed_training_pairs(tiny_prepared):
+    data = PreparedData(tiny_prepared)
+    model = _tiny_model(data, context="similar", similar_k=8, similar_bank=200)
+    train, source = data.split("train"), model.context_source
+    bank = source.bank
+    train_vehicles = set(zip(train.frames["recording"][train.s["row"]].tolist(), train.frames["vehicle"][train.s["row"]].tolist()))
+    assert set(zip(bank["recording"].tolist(), bank["vehicle"].tolist())) <= train_vehicles
+    for name in ("train", "test"):
+        split = data.split(name)
+        batch = next(iter(model.make_loader(split, 64, training=name == "train", seed=0)))
+        t = torch.from_numpy(split.frames["k"][split.s["row"][batch["index"].numpy()]].astype(np.int64))
+        pos, valid = batch["ctx_bank"], batch["ctx_mask"]
+        assert valid.sum() > 0 and ((pos >= 0) == valid).all()
+        p = pos.clamp_min(0)
+        same_rec = bank["recording"][p] == batch["recording"][:, None]
+        # Never the target's own vehicle; from its own recording only pairs whose future ended by t.
+        assert not (valid & same_rec & (bank["vehicle"][p] == batch["vehicle"][:, None])).any()
+        assert not (valid & same_rec & (bank["k"][p] + 25 > t[:, None])).any()
+        torch.testing.assert_close(batch["ctx_fut"][valid], bank["fut"][p][valid])
+        # The k nearest of the allowed pairs (brute force for one target).
+        i = 5
+        f, mean, scale = source.index()
+        d = (((source.features(batch["hist"][i : i + 1]) - mean) / scale - f) ** 2).sum(-1)
+        allowed = ~((bank["recording"] == batch["recording"][i]) & ((bank["vehicle"] == batch["vehicle"][i]) | (bank["k"] + 25 > t[i])))
+        want = torch.argsort(torch.where(allowed, d, torch.inf))[: int(valid[i].sum())]
+        assert set(pos[i][valid[i]].tolist()) == set(want.tolist())
+    # The bank travels in the checkpoint's extra state.
+    again = build_model("granp", model.options, data.stats, data.protocol)
+    again.load_state_dict(model.state_dict())
+    torch.testing.assert_close(again.context_source.bank["hist"], bank["hist"])
+
+
 def test_paper_context_training_drops_targets_own_vehicles(tiny_prepared):
     data = PreparedData(tiny_prepared)
     model = _tiny_model(data, context_size=16)
@@ -161,7 +193,7 @@ def _train_steps(model, data, steps=40):
     model.eval()
 
 
-@pytest.mark.parametrize("context", ["scene", "paper"])
+@pytest.mark.parametrize("context", ["scene", "similar", "paper"])
 def test_each_ablation_changes_a_trained_toy_model(tiny_prepared, one_thread, context):
     data = PreparedData(tiny_prepared)
     model = _tiny_model(data, context=context)
@@ -182,7 +214,7 @@ def test_each_ablation_changes_a_trained_toy_model(tiny_prepared, one_thread, co
         change = max((mean - mean0).abs().max().item(), (sigma / sigma0 - 1).abs().max().item())
         # Far above float noise (1e-7); paper context's r* and z barely depend on which random training
         # pairs they see (the finding), so there any change will do.
-        assert change > (1e-4 if context == "scene" else 0.0), kind
+        assert change > (1e-4 if context != "paper" else 0.0), kind
         model.set_ablation(None, test, train)
         _, mean, _ = predicted()
         torch.testing.assert_close(mean, mean0)  # undone
