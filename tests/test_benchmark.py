@@ -1,14 +1,17 @@
 import json
 import shutil
 
+import numpy as np
 import pytest
 import yaml
 
-from granp.benchmark import CONFIG_ENV, format_markdown, model_config, run_benchmark
+from granp.benchmark import CONFIG_ENV, SCHEMA, aggregate, format_markdown, model_config, read_benchmark, run_benchmark
 from granp.cli import main
 from granp.errors import GranpError
 
-TINY_SLSTM = {"model": "slstm", "batch_size": 64, "max_epochs": 1, "options": {"encoder_size": 8, "decoder_size": 16, "input_embedding": 8, "dyn_embedding": 8, "social_fc": 8}}
+TINY_SLSTM = {"model": "slstm", "batch_size": 64, "max_epochs": 1, "options": {"encoder_size": 8, "decoder_size": 16, "input_embedding": 8, "dyn_embedding": 8, "social_fc": 8, "pretrain_epochs": 0}}
+BUDGET = {"max_steps": 3, "patience": 2, "val_every_n_samples": 128}
+BUDGET_ARGS = ["--max-steps", "3", "--patience", "2", "--val-every", "128", "--max-samples", "1000000"]
 
 
 pytestmark = pytest.mark.usefixtures("one_thread")
@@ -24,90 +27,144 @@ def tiny_configs(tmp_path_factory):
 @pytest.fixture(scope="module")
 def bench(tiny_prepared, tiny_configs, tmp_path_factory):
     out = tmp_path_factory.mktemp("bench")
-    run_benchmark(tiny_prepared, ["cv", "slstm"], out, max_minutes_per_model=0.3, seed=0, configs=tiny_configs, log=lambda *_: None)
+    run_benchmark(tiny_prepared, ["cv", "slstm"], out, seeds=[0, 1], budget={**BUDGET, "max_samples": 1_000_000},
+                  configs=tiny_configs, log=lambda *_: None)  # fmt: skip
     return out
 
 
-def test_config_lookup(tiny_configs, monkeypatch):
-    cfg, path = model_config("slstm", 0.5, 3, tiny_configs)
-    assert path == tiny_configs / "slstm.yaml" and cfg.options["decoder_size"] == 16 and cfg.max_minutes == 0.5 and cfg.seed == 3
-    cfg, path = model_config("cslstm", 1.0, 0)  # the packaged paper configuration
-    assert path.name == "cslstm.yaml" and cfg.lr == 1e-3 and cfg.max_epochs == 8 and cfg.options["pretrain_epochs"] == 5
+def test_config_lookup_budget_and_overrides(tiny_configs, monkeypatch, tmp_path):
+    cfg, path = model_config("slstm", 3, BUDGET, tiny_configs)
+    assert path == tiny_configs / "slstm.yaml" and cfg.options["decoder_size"] == 16 and cfg.seed == 3
+    # The benchmark's budget, not the file's epochs: the same for every model.
+    assert (cfg.max_steps, cfg.patience, cfg.val_every_n_samples, cfg.max_epochs, cfg.max_samples) == (3, 2, 128, None, None)
+    cfg, path = model_config("cslstm", 0, BUDGET, overrides={"options": {"pretrain_epochs": 1}, "lr": 0.002})
+    assert path.name == "cslstm.yaml" and cfg.lr == 0.002 and cfg.options["pretrain_epochs"] == 1 and cfg.max_epochs is None
     monkeypatch.setenv(CONFIG_ENV, str(tiny_configs))
-    assert model_config("slstm", 1.0, 0)[1] == tiny_configs / "slstm.yaml"
-    cfg, path = model_config("granp", 1.0, 0)  # no file: TrainConfig's defaults
+    assert model_config("slstm", 0, BUDGET)[1] == tiny_configs / "slstm.yaml"
+    cfg, path = model_config("granp", 0, BUDGET)  # no file: TrainConfig's defaults
     assert path is None and cfg.model == "granp"
-    bad = tiny_configs / "wrong"
+    bad = tmp_path / "wrong"
     bad.mkdir()
     (bad / "sgan.yaml").write_text(yaml.safe_dump({"model": "slstm"}))
     with pytest.raises(GranpError, match="not 'sgan'"):
-        model_config("sgan", 1.0, 0, bad)
+        model_config("sgan", 0, BUDGET, bad)
+    with pytest.raises(GranpError, match="unknown key 'max_hours'"):
+        model_config("slstm", 0, {"max_hours": 1}, tiny_configs)
+    with pytest.raises(GranpError, match="at least one of max_steps"):
+        model_config("slstm", 0, {"patience": 3}, tiny_configs)
+    over = tmp_path / "over.yaml"
+    over.write_text(yaml.safe_dump({"slstm": {"max_steps": 10}}))
+    with pytest.raises(GranpError, match="slstm: option 'max_steps' cannot be overridden"):
+        run_benchmark("unused", ["slstm"], tmp_path / "o", overrides=over, log=lambda *_: None)
 
 
-def test_benchmark_writes_json_and_table(bench):
-    summary = json.loads((bench / "benchmark.json").read_text())
-    assert [r["model"] for r in summary["models"]] == ["cv", "slstm"]
-    assert summary["max_minutes_per_model"] == 0.3 and summary["seed"] == 0
-    assert summary["train_configs"]["slstm"]["options"]["decoder_size"] == 16
-    for r in summary["models"]:
-        assert len(r["rmse_m"]) == len(r["nll_nats_m"]) == len(r["coverage95"]) == 5 and r["inference_ms_per_1000"] > 0
+def test_benchmark_json_means_and_stds_over_seeds(bench):
+    summary = read_benchmark(bench)
+    assert summary["schema"] == SCHEMA and summary["seeds"] == [0, 1]
+    assert summary["budget"]["max_steps"] == 3 and summary["budget"]["max_epochs"] is None
+    assert [r["model"] for r in summary["models"]] == [r["model"] for r in summary["ego_subset"]["models"]] == ["cv", "slstm"]
+    slstm = summary["models"][1]
+    per_seed = np.array([run["evaluation"]["rmse_m"] for run in slstm["runs"]])
+    assert [run["seed"] for run in slstm["runs"]] == [0, 1]
+    assert np.allclose(slstm["rmse_m"], per_seed.mean(0), atol=1e-4)
+    assert np.allclose(slstm["rmse_m_std"], per_seed.std(0, ddof=1), atol=1e-4)
+    assert not np.allclose(per_seed[0], per_seed[1])  # two seeds, two different runs
+    assert slstm["used"]["steps"] == [3, 3] and slstm["used"]["samples_seen"] == [192, 192]
+    assert slstm["used"]["stopped_by"] == ["max_steps", "max_steps"] and slstm["used"]["batch_size"] == [64, 64]
+    assert slstm["inference_ms_per_1000"] > 0 and slstm["runs"][0]["evaluation"]["inference"]["threads"] == 1
+    n_test, n_ego = summary["models"][0]["n_samples"], summary["ego_subset"]["models"][0]["n_samples"]
+    assert 0 < n_ego < n_test
+    assert summary["models"][0]["rmse_m_std"] == [0.0] * 5  # constant velocity has nothing random
     md = (bench / "benchmark.md").read_text()
-    assert "| Metric | Time | cv | slstm |" in md
+    assert "| Metric | Time | cv | slstm |" in md and " ± " in md and f"({n_ego} samples" in md
+    assert "| Optimiser steps |  | — | 3 / 3 |" in md and "| Stopped by |  | — | max_steps / max_steps |" in md
     for label in ("RMSE (m)", "NLL (nats, m)", "95 % coverage", "Inference (ms per 1000 samples)"):
         assert label in md
-    rows = [line for line in md.splitlines() if line.startswith("| ") and " s |" in line]
-    assert len(rows) == 15 and all(line.count("|") == 5 for line in rows)
-    assert all("**" in line for line in rows)  # a best value per row
-    assert json.loads((bench / "runs" / "slstm" / "run.json").read_text())["finished"] is True
+    assert (bench / "benchmark.png").stat().st_size > 10_000 and (bench / "benchmark.svg").exists()
+    for seed in (0, 1):
+        run = bench / "runs" / "slstm" / f"seed{seed}"
+        assert json.loads((run / "run.json").read_text())["finished"] is True
+        assert yaml.safe_load((run / "config.yaml").read_text())["max_steps"] == 3
 
 
-def test_benchmark_reuses_a_finished_run_and_loads_checkpoints(bench, tiny_prepared, tiny_configs, tmp_path, monkeypatch, capsys):
-    ckpt = bench / "runs" / "slstm" / "checkpoints" / "best.ckpt"
-    before = ckpt.stat().st_mtime_ns
-    trained = json.loads((bench / "benchmark.json").read_text())["models"][1]
+def test_benchmark_reuses_resumes_and_redoes_only_what_changed(bench, tiny_prepared, tiny_configs, monkeypatch, capsys):
+    seed0, seed1 = bench / "runs" / "slstm" / "seed0", bench / "runs" / "slstm" / "seed1"
+    before = {p: p.stat().st_mtime_ns for p in (seed0 / "checkpoints" / "best.ckpt", seed0 / "eval_test.json")}
+    first = read_benchmark(bench)["models"][1]["rmse_m"]
     monkeypatch.setenv(CONFIG_ENV, str(tiny_configs))
-    assert main(["benchmark", "--data", str(tiny_prepared), "--models", "slstm", "--out", str(bench), "--max-minutes-per-model", "0.3"]) == 0
-    assert "reusing the finished run" in capsys.readouterr().out
-    assert ckpt.stat().st_mtime_ns == before
-    # Other options than the finished run's: refused rather than mixed.
-    assert main(["benchmark", "--data", str(tiny_prepared), "--models", "slstm", "--out", str(bench), "--max-minutes-per-model", "0.4"]) == 2
-    # --ckpt-dir: NAME.ckpt is loaded, nothing is trained.
+    argv = ["benchmark", "--data", str(tiny_prepared), "--models", "slstm", "--out", str(bench), "--seeds", "0,1", "--quiet"]
+    # An interrupted benchmark: seed 1's run never finished; it resumes from its checkpoint.
+    info = json.loads((seed1 / "run.json").read_text())
+    (seed1 / "run.json").write_text(json.dumps({**info, "finished": False}))
+    assert main(argv + BUDGET_ARGS) == 0
+    out = capsys.readouterr().out
+    assert "slstm, seed 0: reusing the finished run" in out and "slstm, seed 1: resuming the unfinished run" in out
+    assert before == {p: p.stat().st_mtime_ns for p in before}  # nothing retrained, the evaluation kept
+    assert read_benchmark(bench)["models"][0]["rmse_m"] == first
+    # Another budget: the old runs are moved aside (kept) and trained again.
+    assert main(argv + ["--max-steps", "2", "--patience", "2", "--val-every", "128"]) == 0
+    assert "moved it to" in capsys.readouterr().out
+    assert (bench / "runs" / "slstm" / "seed0.replaced-1" / "checkpoints" / "best.ckpt").exists()
+    assert read_benchmark(bench)["models"][0]["used"]["steps"] == [2, 2]
+
+
+def test_checkpoints_from_a_folder(bench, tiny_prepared, tmp_path):
     ckpts = tmp_path / "ckpts"
     ckpts.mkdir()
-    shutil.copy(ckpt, ckpts / "slstm.ckpt")
+    shutil.copy(bench / "runs" / "slstm" / "seed0" / "checkpoints" / "best.ckpt", ckpts / "slstm.ckpt")
     out = tmp_path / "loaded"
-    run_benchmark(tiny_prepared, ["slstm", "cv"], out, seed=0, ckpt_dir=str(ckpts), log=lambda *_: None)
-    summary = json.loads((out / "benchmark.json").read_text())
+    run_benchmark(tiny_prepared, ["slstm", "cv"], out, seeds=[0], ckpt_dir=str(ckpts), log=lambda *_: None)
+    summary = read_benchmark(out)
     assert [r["model"] for r in summary["models"]] == ["slstm", "cv"] and not (out / "runs").exists()
-    assert summary["models"][0]["rmse_m"] == trained["rmse_m"]
-    assert json.loads((bench / "benchmark.json").read_text())["models"][0]["rmse_m"] == trained["rmse_m"]
+    assert summary["budget"] is None and summary["models"][0]["rmse_m_std"] is None  # one seed: no spread
     with pytest.raises(GranpError, match="checkpoint not found"):
         run_benchmark(tiny_prepared, ["sgan"], tmp_path / "x", ckpt_dir=str(ckpts), log=lambda *_: None)
+    with pytest.raises(GranpError, match="give one seed"):
+        run_benchmark(tiny_prepared, ["slstm"], tmp_path / "x", seeds=[0, 1], ckpt_dir=str(ckpts), log=lambda *_: None)
     with pytest.raises(GranpError, match="unknown model"):
         run_benchmark(tiny_prepared, ["cv", "nope"], tmp_path / "y", log=lambda *_: None)
+    with pytest.raises(GranpError, match="a seed is listed twice"):
+        run_benchmark(tiny_prepared, ["cv"], tmp_path / "y", seeds=[1, 1], log=lambda *_: None)
 
 
-def _result(model, base, **extra):
+def test_read_benchmark_refuses_other_files(tmp_path):
+    with pytest.raises(GranpError, match="not found"):
+        read_benchmark(tmp_path)
+    (tmp_path / "benchmark.json").write_text(json.dumps({"models": []}))  # the format before seeds
+    with pytest.raises(GranpError, match="schema None, expected 'granp.benchmark/2'"):
+        read_benchmark(tmp_path)
+    (tmp_path / "benchmark.json").write_text("{")
+    with pytest.raises(GranpError, match="not valid JSON"):
+        read_benchmark(tmp_path)
+
+
+def _evaluation(model, base, **extra):
     return {"model": model, "split": "test", "n_samples": 10, "horizons_s": [1, 2, 3, 4, 5],
             "rmse_m": [base + i for i in range(5)], "nll_nats_m": [base - i for i in range(5)],
             "nll_nats_ft": [0.0] * 5, "coverage95": [0.9, 0.95, 0.97, 0.5, 0.99], "agent": {}, "by_maneuver": {},
             "inference_ms_per_1000": 12.5, **extra}  # fmt: skip
 
 
-def test_markdown_marks_best_and_never_invents_figures():
-    sgan = _result("sgan", 2.0, rmse_mean_of_k_m=[1.0, 2.0, 3.0, 4.0, 5.0], min_of_k_rmse_m=[0.5] * 5, min_of_k_ade_m=0.7,
-                   min_of_k_fde_m=1.4, sgan_samples_k=20, note="fitted Gaussian")  # fmt: skip
-    granp = _result("granp", 1.0, nll_zsamples_nats_m=[0.1] * 5)
-    partial = _result("x", 3.0)
+def _entry(model, *evaluations):
+    return aggregate(model, [{"seed": s, "run": None, "checkpoint": None, "evaluation": e} for s, e in enumerate(evaluations)])
+
+
+def test_markdown_marks_best_dashes_what_a_model_lacks_and_never_invents_figures():
+    sgan = _entry("sgan", _evaluation("sgan", 2.0, likelihood=False, min_of_k_ade_m=0.7, sgan_samples_k=20,
+                                      min_of_k_rmse_m=[0.5] * 5, note="fitted Gaussian"),
+                  _evaluation("sgan", 2.2, likelihood=False, min_of_k_ade_m=0.9, sgan_samples_k=20,
+                              min_of_k_rmse_m=[0.5] * 5, note="fitted Gaussian"))  # fmt: skip
+    granp = _entry("granp", _evaluation("granp", 1.0), _evaluation("granp", 1.0))
+    partial = _evaluation("x", 3.0)
     del partial["nll_nats_m"], partial["inference_ms_per_1000"]
-    md = format_markdown({"models": [sgan, granp, partial], "max_minutes_per_model": 1.0, "seed": 0, "data": "d"})
+    md = format_markdown({"models": [sgan, granp, _entry("x", partial)], "seeds": [0, 1], "data": "d",
+                          "budget": {"max_steps": 5}, "inference": {"threads": 1}})  # fmt: skip
     lines = md.splitlines()
-    assert "| RMSE (m) | 1 s | 2.00 | **1.00** | 3.00 |" in lines
-    assert "| NLL (nats, m) | 1 s | 2.00 | **1.00** | — |" in lines
-    assert "|  | 2 s | 0.950 | 0.950 | 0.950 |".replace("0.950 |", "**0.950** |") in lines
-    assert "| Inference (ms per 1000 samples) |  | 12.5 | 12.5 | — |" in lines
-    assert "## sgan: extra figures" in md and "## granp: extra figures" in md and "## x: extra figures" not in md
-    assert any(line.startswith("| min-of-K RMSE (m) (`min_of_k_rmse_m`) | 0.500 |") for line in lines)
-    assert "| min-of-K ADE, 0-5 s (m) (`min_of_k_ade_m`) | 0.700 |" in lines
-    assert "| K (samples per target) (`sgan_samples_k`) | 20 |" in lines
+    assert "| RMSE (m) | 1 s | 2.10 ± 0.14 | **1.00 ± 0.00** | 3.00 |" in lines
+    assert "| NLL (nats, m) | 1 s | — | 1.00 ± 0.00 | — |" in lines  # S-GAN has no likelihood; x has no figure
+    assert "| 95 % coverage | 1 s | — | **0.900 ± 0.000** | **0.900** |" in lines  # equal as shown: both best
+    assert "| Inference (ms per 1000 samples) |  | 12.5 ± 0.0 | 12.5 ± 0.0 | — |" in lines
+    assert "## sgan: extra figures" in md and "## granp: extra figures" not in md and "## x: extra figures" not in md
+    assert "| min-of-K ADE, 0-5 s (m) (`min_of_k_ade_m`) | 0.800 ± 0.141 |" in lines
+    assert "| K (samples per target) (`sgan_samples_k`) | 20.000 ± 0.000 |" in lines
     assert "- **sgan**: fitted Gaussian" in lines

@@ -67,10 +67,10 @@ def test_bad_hardware_option_is_one_line_exit_2_and_writes_nothing(tiny_prepared
 def test_sweep_and_benchmark_check_hardware_before_any_run(tiny_prepared, tmp_path, capsys):
     sweep_out, bench_out = tmp_path / "sweep", tmp_path / "bench"
     assert main(["sweep", "--data", str(tiny_prepared), "--hidden", "16", "--heads", "2", "--out", str(sweep_out),
-                 "--max-minutes-per-run", "0.05", "--precision", "3"]) == 2  # fmt: skip
+                 "--max-steps", "2", "--precision", "3"]) == 2  # fmt: skip
     _one_line_error(capsys, "precision", "'3'")
     assert main(["benchmark", "--data", str(tiny_prepared), "--models", "cv,granp", "--out", str(bench_out),
-                 "--max-minutes-per-model", "0.05", "--strategy", "nope"]) == 2  # fmt: skip
+                 "--max-steps", "2", "--strategy", "nope"]) == 2  # fmt: skip
     _one_line_error(capsys, "strategy", "'nope'")
     assert not sweep_out.exists() and not (bench_out / "runs").exists()
 

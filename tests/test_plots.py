@@ -89,7 +89,7 @@ def test_calibration_of_an_exact_gaussian_is_on_the_diagonal():
 
 
 def test_sweep_is_resumable(tiny_prepared, tmp_path, capsys):
-    argv = ["sweep", "--data", str(tiny_prepared), "--hidden", "8,16", "--heads", "2", "--out", str(tmp_path), "--max-minutes-per-run", "0.03"]
+    argv = ["sweep", "--data", str(tiny_prepared), "--hidden", "8,16", "--heads", "2", "--out", str(tmp_path), "--max-steps", "3"]
     assert main(argv) == 0
     sweep = json.loads((tmp_path / "sweep.json").read_text())
     assert [(r["hidden"], r["heads"]) for r in sweep["runs"]] == [(8, 2), (16, 2)]
@@ -108,8 +108,8 @@ def test_sweep_is_resumable(tiny_prepared, tmp_path, capsys):
     assert json.loads(stale.read_text())["data_sha256"] == r["data_sha256"]
     # Another budget than the finished runs': refused, not mixed into one figure.
     capsys.readouterr()
-    assert main(argv[:-1] + ["0.05"]) == 2
-    assert "holds a finished run with other options (max_minutes)" in capsys.readouterr().err
+    assert main(argv[:-1] + ["4"]) == 2
+    assert "holds a finished run with other options (max_steps)" in capsys.readouterr().err
 
 
 def test_report_html_is_self_contained(tiny_run, tmp_path):

@@ -37,7 +37,7 @@ def test_best_values_by_one_rule():
 def test_evaluate_report_and_benchmark_show_the_same_table():
     header, rows = table.table_one(RESULTS)
     expected = [header] + rows
-    bench = _md_cells(format_markdown({"models": RESULTS, "max_minutes_per_model": 1, "seed": 0, "data": "d"}))
+    bench = _md_cells(format_markdown({"models": RESULTS, "seeds": [0], "data": "d"}))
     assert bench[: len(expected)] == expected and bench[len(expected)][0] == "Inference (ms per 1000 samples)"
     from pathlib import Path
 

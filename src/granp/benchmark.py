@@ -1,31 +1,39 @@
-"""`granp benchmark`: train (or load) and evaluate several models on one prepared dataset.
+"""`granp benchmark`: several models trained alike over several seeds, evaluated alike: the paper's Table I.
 
-    run_benchmark(data, ["cv", "slstm", "cslstm"], "runs/bench", max_minutes_per_model=20, seed=0)
+    run_benchmark(data, ["cv", "slstm", "cslstm"], "runs/bench", seeds=[0, 1, 2],
+                  budget={"max_samples": 200_000, "patience": 5, "val_every_n_samples": 20_000})
 
-For each model: `cv` needs no training; a trained model is trained into
-OUT/runs/NAME with its configuration (below), `max_minutes_per_model` and `seed`, or,
-with `ckpt_dir`, loaded from CKPT_DIR/NAME.ckpt. Each is evaluated on the test split
-with `granp.evaluate.evaluate` (the same metrics and seed for all). Writes
-OUT/benchmark.json ({"models": [one evaluation per model], "max_minutes_per_model",
-"seed", ...}) and OUT/benchmark.md (the paper's Table I layout), both atomically.
+Every trained model gets the same budget (granp.training.budget: optimiser steps,
+training samples seen, early stopping on validation; the config files' epochs and
+minutes do not count) and, per seed, one run in OUT/runs/NAME/seedS. Each run
+is evaluated on the test split and on its samples that have an ego
+(granp.datasets.ego, the subset PiP's figures are comparable on), with the same
+metrics, batch size and inference threads for every model (granp.evaluate).
+Writes OUT/benchmark.json (schema: docs/benchmark_schema.md), OUT/benchmark.md and
+OUT/benchmark.png/.svg (RMSE and NLL against horizon, mean and seed band), atomically.
 
 Configurations: NAME.yaml from the folder `configs` (argument), else from the folder
 in the environment variable GRANP_BENCHMARK_CONFIGS (for the command line), else the
 packaged one (granp/configs/NAME.yaml, the paper's settings), else TrainConfig's
-defaults with `model: NAME`. The time budget and seed always come from the arguments.
+defaults with `model: NAME`. `overrides` (a YAML file: model name -> options) changes
+some of them for this benchmark (e.g. a pre-training schedule that fits the budget);
+budget and seed always come from the arguments.
 
-Resuming: a run is finished when `train` returned normally (its epochs done or its
-time budget spent; its run.json then says "finished"). A later call reuses it without
-training only if its configuration, budget, seed and data (hash) are the same; another
-is an error (choose another OUT). An unfinished run with a checkpoint (an interrupted
-benchmark) is resumed, one without any is started again (see granp.runs).
-Evaluations are always recomputed, so every number in the outputs comes from this call.
+Resuming, across sessions too: a finished run (run.json "finished") is reused when its
+config.yaml and run.json match the asked configuration, budget, seed and data SHA-256
+(granp.runs.finished_checkpoint); a run with other settings is moved aside to
+seedS.replaced-N and trained again, so a rerun after a model's options changed redoes
+only that model. An interrupted run resumes from its last checkpoint. A run's evaluations are kept in its folder and reused while
+the checkpoint's SHA-256, data, seed and inference settings are the same.
 """
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
+from contextlib import contextmanager
+from dataclasses import replace
 from pathlib import Path
 
 import granp
@@ -33,16 +41,22 @@ from granp.atomic import atomic_path
 from granp.config import TrainConfig
 from granp.errors import GranpError
 from granp.metrics.trajectory import HORIZONS_S
-from granp.table import DASH, finite, fmt, markdown, row, table_one
+from granp.training.budget import BUDGET_ARGS, full_budget
+from granp.table import finite, fmt, inference_row, markdown, table_one, training_rows
 
+SCHEMA = "granp.benchmark/2"
 CONFIG_ENV = "GRANP_BENCHMARK_CONFIGS"
 PACKAGED_CONFIGS = Path(granp.__file__).resolve().parent / "configs"
+INFERENCE_THREADS = 1  # every model's inference is timed on one thread, whatever training used
+INFERENCE_BATCH = 512
 
-# Keys of every evaluation (granp.evaluate.evaluate); anything else is a model's extra figure.
+# Keys of every evaluation (granp.evaluate.evaluate); anything else numeric is a model's extra figure.
 STANDARD_KEYS = {
     "model", "split", "n_samples", "horizons_s", "rmse_m", "nll_nats_m", "nll_nats_ft", "coverage95",
     "agent", "by_maneuver", "checkpoint", "inference_ms_per_1000", "note", "data_sha256", "seed", "device",
+    "likelihood", "inference", "subset",
 }  # fmt: skip
+METRIC_KEYS = ("rmse_m", "nll_nats_m", "coverage95", "inference_ms_per_1000")
 EXTRA_LABELS = {
     "nll_zsamples_nats_m": "NLL of the mixture over z samples (nats, m)",
     "rmse_mean_of_k_m": "RMSE of the mean of K samples (m)",
@@ -51,61 +65,195 @@ EXTRA_LABELS = {
     "min_of_k_ade_m": "min-of-K ADE, 0-5 s (m)",
     "min_of_k_fde_m": "min-of-K FDE, 5 s (m)",
     "sgan_samples_k": "K (samples per target)",
-    "inference_ms_per_1000_k_samples": "inference, K samples (ms per 1000 samples)",
-    "inference_ms_per_1000_one_sample": "inference, one sample (ms per 1000 samples)",
 }
 
 
-def model_config(name: str, max_minutes: float | None, seed: int, configs: str | Path | None = None,
-                 trainer: dict | None = None) -> tuple[TrainConfig, Path | None]:  # fmt: skip
-    """The training configuration of `name` and the YAML file it came from (None: defaults);
-    `trainer` (hardware options, see granp.config.TRAINER_KEYS) overrides the file's."""
+# -- configurations and runs ------------------------------------------------------------------
+def read_overrides(path: str | Path | None) -> dict:
+    """model name -> {training option: value, options: {...}} from a YAML file; budget keys are refused
+    (the budget is the same for every model)."""
+    if path is None:
+        return {}
+    import yaml
+
+    path = Path(path)
+    if not path.is_file():
+        raise GranpError(f"{path}: overrides file not found")
+    try:
+        loaded = yaml.safe_load(path.read_text()) or {}
+    except yaml.YAMLError as exc:
+        raise GranpError(f"{path}: not valid YAML ({' '.join(str(exc).split())})") from None
+    if not isinstance(loaded, dict) or not all(isinstance(v, dict) for v in loaded.values()):
+        raise GranpError(f"{path}: expected a mapping of model name -> mapping of options")
+    for name, values in loaded.items():
+        bad = sorted(set(values) & {*BUDGET_ARGS, "seed", "model"})
+        if bad:
+            raise GranpError(f"{path}: {name}: option '{bad[0]}' cannot be overridden (the benchmark sets it for every model)")
+    return loaded
+
+
+def model_config(name: str, seed: int, budget: dict | None = None, configs: str | Path | None = None,
+                 trainer: dict | None = None, overrides: dict | None = None) -> tuple[TrainConfig, Path | None]:  # fmt: skip
+    """The training configuration of `name` and the YAML file it came from (None: defaults), with the
+    benchmark's budget and seed; `trainer` (hardware options, see granp.config.TRAINER_KEYS) and
+    `overrides` (this model's entry of read_overrides) change the file's."""
     folders = [Path(f) for f in (configs, os.environ.get(CONFIG_ENV)) if f] + [PACKAGED_CONFIGS]
     path = next((f / f"{name}.yaml" for f in folders if (f / f"{name}.yaml").exists()), None)
-    cfg = TrainConfig.load(path, max_minutes=max_minutes, seed=seed, model=None if path else name, **(trainer or {}))
+    over = dict(overrides or {})
+    options = over.pop("options", None)
+    cfg = TrainConfig.load(path, options=options, seed=seed, model=None if path else name, **over, **(trainer or {}))
     if cfg.model != name:
         raise GranpError(f"{path}: a configuration of model '{cfg.model}', not '{name}'")
-    return cfg, path
+    return replace(cfg, **full_budget(budget)), path
 
 
 def trained_checkpoint(data: str | Path, run: Path, cfg: TrainConfig, data_sha256: str, log=print) -> Path:
-    """Train `cfg` into `run` unless a run finished with the same configuration, budget and data is there."""
-    from granp.runs import finished_checkpoint, resume_checkpoint
+    """Train `cfg` into `run` unless a run finished with the same configuration, budget, seed and data is
+    there; an unfinished one with the same settings resumes. A run with other settings is moved aside to
+    `run`.replaced-N (kept, never deleted) and `cfg` trained afresh."""
+    from granp.runs import check_resumable, finished_checkpoint, resume_checkpoint, run_info
     from granp.training.train import train
 
-    ckpt = finished_checkpoint(run, cfg, data_sha256)
-    if ckpt is not None:
-        log(f"{cfg.model}: reusing the finished run in {run}")
-        return ckpt
-    resume = resume_checkpoint(run) is not None
-    if resume:
-        log(f"{cfg.model}: resuming the unfinished run in {run}")
-    else:
-        log(f"{cfg.model}: training into {run} (at most {cfg.max_minutes} min, {cfg.max_epochs} epochs)")
+    try:
+        ckpt = finished_checkpoint(run, cfg, data_sha256)
+        if ckpt is not None:
+            log(f"{cfg.model}, seed {cfg.seed}: reusing the finished run in {run}")
+            return ckpt
+        resume = resume_checkpoint(run) is not None and check_resumable(run, cfg, data_sha256) is not None
+    except GranpError as exc:  # other options, budget or data than asked
+        aside = next(run.with_name(f"{run.name}.replaced-{i}") for i in range(1, 10**6)
+                     if not run.with_name(f"{run.name}.replaced-{i}").exists())  # fmt: skip
+        run.rename(aside)
+        log(f"{cfg.model}, seed {cfg.seed}: {exc}; moved it to {aside}")
+        resume = False
+    if not resume and run_info(run) is not None:
+        log(f"{cfg.model}, seed {cfg.seed}: {run} holds an unfinished run without a checkpoint; starting it again")
+    limits = ", ".join(f"{k} {v}" for k, v in cfg.budget.items() if v is not None)
+    log(f"{cfg.model}, seed {cfg.seed}: {'resuming the unfinished run' if resume else 'training'} in {run} ({limits})")
     return train(data, run, cfg, resume=resume, progress=False)
 
 
-def run_benchmark(data, models: list[str], out, max_minutes_per_model: float = 20.0, seed: int = 0,
-                  ckpt_dir: str | None = None, *, configs: str | Path | None = None, trainer: dict | None = None,
-                  log=print, progress: bool = False) -> Path:  # fmt: skip
-    """Train or load, evaluate and tabulate `models`; returns `out`. See the module's docstring.
-    `progress`: a bar over models on stderr (when it is a terminal); `log` gets one line per model with its figures."""
-    from granp.evaluate import evaluate, summary_line
+# -- evaluations ------------------------------------------------------------------------------
+@contextmanager
+def inference_threads(n: int):
+    import torch
+
+    before = torch.get_num_threads()
+    torch.set_num_threads(n)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(before)
+
+
+def file_sha256(path: Path) -> str:
+    with open(path, "rb") as f:
+        return hashlib.file_digest(f, "sha256").hexdigest()
+
+
+def evaluations(name: str, data, ckpt: Path | None, seed: int, keep: Path | None, log=print) -> dict[str, dict]:
+    """{"test": ..., "ego": ...}: the evaluations of one run on the test split and on its samples with an
+    ego, reused from `keep` (the run folder) while checkpoint, data, seed and inference settings match."""
+    from granp.datasets.prepared import PreparedData
+    from granp.evaluate import evaluate, write_json
+
+    key = {"checkpoint_sha256": file_sha256(ckpt) if ckpt else None, "data_sha256": PreparedData(data).sha256,
+           "seed": seed, "threads": INFERENCE_THREADS, "batch_size": INFERENCE_BATCH}  # fmt: skip
+    out = {}
+    for subset in ("test", "ego"):
+        path = keep / f"eval_{subset}.json" if keep else None
+        kept = _read_kept(path)
+        if kept.get("key") == key:
+            out[subset] = kept["result"]
+            continue
+        log(f"{name}, seed {seed}: evaluating on the {'test split' if subset == 'test' else 'test samples with an ego'}")
+        with inference_threads(INFERENCE_THREADS):
+            out[subset] = evaluate(name, data, "test", ckpt, batch_size=INFERENCE_BATCH, seed=seed, ego_only=subset == "ego")
+        if path is not None:
+            write_json({"key": key, "result": out[subset]}, path)
+    return out
+
+
+def _read_kept(path: Path | None) -> dict:
+    """An evaluation kept from an earlier call, or {} (none, or unreadable: then it is recomputed)."""
+    try:
+        return json.loads(path.read_text()) if path else {}
+    except (OSError, json.JSONDecodeError, UnicodeDecodeError):
+        return {}
+
+
+# -- mean and standard deviation over seeds ---------------------------------------------------
+def _mean_std(values: list) -> tuple:
+    """Mean and sample standard deviation (ddof 1; None for one seed) of numbers or of equal-length lists."""
+    import numpy as np
+
+    if any(v is None for v in values):
+        return None, None
+    a = np.asarray(values, dtype=float)
+    mean = a.mean(0)
+    std = a.std(0, ddof=1) if len(a) > 1 else None
+    as_json = (lambda x: [round(float(v), 4) for v in x]) if a.ndim > 1 else (lambda x: round(float(x), 4))
+    return as_json(mean), (as_json(std) if std is not None else None)
+
+
+def aggregate(name: str, runs: list[dict]) -> dict:
+    """One model's entry: per metric the mean over seeds (KEY) and the standard deviation (KEY_std), the
+    numeric extras likewise under `extras`, what training used per seed, and every run's evaluation."""
+    evals = [r["evaluation"] for r in runs]
+    first = evals[0]
+    entry = {"model": name, "seeds": [r["seed"] for r in runs], "n_samples": first["n_samples"],
+             "horizons_s": first["horizons_s"], "likelihood": first.get("likelihood", True)}  # fmt: skip
+    for key in METRIC_KEYS:
+        entry[key], entry[f"{key}_std"] = _mean_std([e.get(key) for e in evals])
+    extras = {}
+    for key, value in first.items():
+        if key in STANDARD_KEYS or not (finite(value) or (isinstance(value, list) and value and all(finite(v) for v in value))):
+            continue
+        mean, std = _mean_std([e.get(key) for e in evals])
+        if mean is not None:
+            extras[key] = {"mean": mean, "std": std}
+    entry["extras"] = extras
+    entry["notes"] = sorted({e["note"] for e in evals if e.get("note")})
+    entry["used"] = {k: [(r.get("used") or {}).get(k) for r in runs] for k in ("steps", "samples_seen", "epochs", "stopped_by")}
+    entry["used"]["batch_size"] = [r.get("batch_size") for r in runs]
+    entry["runs"] = runs
+    return entry
+
+
+# -- the benchmark ----------------------------------------------------------------------------
+def run_benchmark(data, models: list[str], out, seeds: list[int] = (0,), budget: dict | None = None,
+                  ckpt_dir: str | None = None, *, configs: str | Path | None = None, overrides: str | Path | None = None,
+                  trainer: dict | None = None, log=print, progress: bool = False) -> Path:  # fmt: skip
+    """Train or load, evaluate and tabulate `models` over `seeds`; returns `out`. See the module's docstring.
+    `ckpt_dir`: evaluate CKPT_DIR/NAME.ckpt instead of training (one seed). `progress`: a bar over runs on
+    stderr (when it is a terminal); `log` gets one line per run with its figures."""
+    from granp.datasets.prepared import PreparedData
+    from granp.evaluate import summary_line
     from granp.models.registry import model_class
     from granp.progress import bar
+    from granp.runs import run_info
 
+    seeds = list(seeds)
     if not models:
         raise GranpError("no models to benchmark")
-    if len(set(models)) != len(models):
-        raise GranpError(f"a model is listed twice: {', '.join(models)}")
+    for what, items in (("model", models), ("seed", seeds)):
+        if len(set(items)) != len(items):
+            raise GranpError(f"a {what} is listed twice: {', '.join(map(str, items))}")
+    if not seeds:
+        raise GranpError("no seeds")
+    if ckpt_dir is not None and len(seeds) > 1:
+        raise GranpError("--ckpt-dir holds one checkpoint per model: give one seed")
     for name in models:
         if name != "cv":
             model_class(name)  # fails clearly on an unknown name, before any training
-    from granp.datasets.prepared import PreparedData
-
+    budget = full_budget(budget)
+    over = read_overrides(overrides)
+    unknown = sorted(set(over) - set(models))
+    if unknown:
+        raise GranpError(f"{overrides}: model '{unknown[0]}' is not benchmarked here ({', '.join(models)})")
     data_sha256 = PreparedData(data).sha256
-    configs_of = {name: model_config(name, max_minutes_per_model, seed, configs, trainer) for name in models
-                  if name != "cv" and ckpt_dir is None}  # fmt: skip
+    trained = [n for n in models if n != "cv"] if ckpt_dir is None else []
+    configs_of = {(n, s): model_config(n, s, budget, configs, trainer, over.get(n)) for n in trained for s in seeds}
     if configs_of:
         from granp.training.train import check_hardware
 
@@ -113,8 +261,11 @@ def run_benchmark(data, models: list[str], out, max_minutes_per_model: float = 2
             check_hardware(cfg)  # before the first run is trained
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    results, train_configs = [], {}
-    for name in bar(models, "benchmark", "model", progress):
+    per_model: dict[str, list] = {n: [] for n in models}
+    ego: dict[str, list] = {n: [] for n in models}
+    train_configs = {}
+    for name, seed in bar([(n, s) for n in models for s in seeds], "benchmark", "run", progress):
+        run_dir, info = None, {}
         if name == "cv":
             ckpt = None
         elif ckpt_dir is not None:
@@ -122,69 +273,116 @@ def run_benchmark(data, models: list[str], out, max_minutes_per_model: float = 2
             if not ckpt.exists():
                 raise GranpError(f"{ckpt}: checkpoint not found (--ckpt-dir needs NAME.ckpt for every trained model)")
         else:
-            cfg, path = configs_of[name]
-            train_configs[name] = {"file": str(path) if path else None, **cfg.to_dict()}
-            ckpt = trained_checkpoint(data, out / "runs" / name, cfg, data_sha256, log)
-        log(f"{name}: evaluating on the test split")
-        results.append(evaluate(name, data, "test", ckpt, seed=seed))
-        log(f"{name}: {summary_line(results[-1])}")
+            cfg, path = configs_of[(name, seed)]
+            train_configs.setdefault(name, {"file": str(path) if path else None, **cfg.to_dict(), "seed": None})
+            run_dir = out / "runs" / name / f"seed{seed}"
+            ckpt = trained_checkpoint(data, run_dir, cfg, data_sha256, log)
+            info = {"used": (run_info(run_dir) or {}).get("used"), "batch_size": cfg.batch_size}
+        ev = evaluations(name, data, ckpt, seed, run_dir, log)
+        log(f"{name}, seed {seed}: {summary_line(ev['test'])}")
+        common = {"seed": seed, "run": str(run_dir) if run_dir else None, "checkpoint": str(ckpt) if ckpt else None, **info}
+        per_model[name].append({**common, "evaluation": ev["test"]})
+        ego[name].append({**common, "evaluation": ev["ego"]})
     summary = {
-        "models": results,
-        "max_minutes_per_model": None if ckpt_dir is not None else max_minutes_per_model,
-        "seed": seed,
+        "schema": SCHEMA,
         "data": str(Path(data).resolve()),
         "data_sha256": data_sha256,
+        "seeds": seeds,
+        "budget": None if ckpt_dir is not None else budget,
+        "inference": {"threads": INFERENCE_THREADS, "batch_size": INFERENCE_BATCH, "warmup_batches": 1},
         "ckpt_dir": str(Path(ckpt_dir).resolve()) if ckpt_dir is not None else None,
+        "overrides": over,
         "train_configs": train_configs,
+        "granp_version": granp.__version__,
+        "models": [aggregate(n, per_model[n]) for n in models],
+        "ego_subset": {"description": "test samples that have an ego (granp.datasets.ego)",
+                       "models": [aggregate(n, ego[n]) for n in models]},  # fmt: skip
     }
     with atomic_path(out / "benchmark.json") as tmp:
         tmp.write_text(json.dumps(summary, indent=2) + "\n")
     with atomic_path(out / "benchmark.md") as tmp:
         tmp.write_text(format_markdown(summary))
+    from granp.plots.benchmark import benchmark_figure
+
+    benchmark_figure(summary, out / "benchmark")
     return out
 
 
-# -- the table --------------------------------------------------------------------------------
-def format_markdown(summary: dict) -> str:
-    """The paper's Table I layout (metrics x horizons, one column per model) and each model's extras."""
-    results = summary["models"]
-    horizons = results[0].get("horizons_s", HORIZONS_S) if results else HORIZONS_S
+def read_benchmark(folder: str | Path) -> dict:
+    """OUT/benchmark.json of `granp benchmark`, checked against the schema version it was written with."""
+    path = Path(folder) / "benchmark.json"
+    if not path.is_file():
+        raise GranpError(f"{path}: not found; is {path.parent} a folder made by `granp benchmark`?")
+    try:
+        summary = json.loads(path.read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise GranpError(f"{path}: not valid JSON ({exc})") from None
+    if not isinstance(summary, dict) or summary.get("schema") != SCHEMA:
+        found = summary.get("schema") if isinstance(summary, dict) else None
+        raise GranpError(f"{path}: schema {found!r}, expected {SCHEMA!r} (docs/benchmark_schema.md); rerun `granp benchmark`")
+    for key in ("models", "ego_subset", "seeds"):
+        if key not in summary:
+            raise GranpError(f"{path}: no '{key}' (docs/benchmark_schema.md)")
+    return summary
+
+
+# -- the tables -------------------------------------------------------------------------------
+def describe(summary: dict) -> str:
+    """One paragraph: data, seeds, budget and how inference was timed."""
     if summary.get("ckpt_dir"):
         how = f"loaded from `{summary['ckpt_dir']}`"
     else:
-        how = f"trained for at most {summary.get('max_minutes_per_model')} min each"
+        limits = ", ".join(f"{k} {v}" for k, v in (summary.get("budget") or {}).items() if v is not None)
+        how = f"trained with the same budget ({limits})"
+    inf = summary.get("inference", {})
+    return (f"Data `{summary.get('data', '')}` (SHA-256 {str(summary.get('data_sha256', ''))[:16]}); models {how}; "
+            f"seeds {', '.join(map(str, summary.get('seeds', [])))}: mean ± standard deviation over seeds. "
+            f"Inference timed on {inf.get('threads')} thread(s), batches of {inf.get('batch_size')}, after "
+            f"{inf.get('warmup_batches')} warm-up batch.")  # fmt: skip
+
+
+def format_markdown(summary: dict) -> str:
+    """Table I on the test split (primary) and on the samples with an ego, what training used, each model's extras."""
+    results = summary["models"]
     n = results[0]["n_samples"] if results else 0
-    lines = [
-        "# Benchmark",
-        "",
-        f"Test split of `{summary.get('data', '')}` ({n} samples); models {how}, seed {summary.get('seed')}. "
-        "Per-sample averages. Bold: lowest RMSE and NLL, 95 % coverage closest to 0.95. "
-        f"{DASH}: the model has no such figure.",
-        "",
-    ]
+    lines = ["# Benchmark", "", describe(summary), "",
+             f"## Test split ({n} samples)", "",
+             "Per-sample averages. Bold: lowest RMSE and NLL, 95 % coverage closest to 0.95 (on the means). "
+             "—: the model has no such figure (S-GAN has no likelihood).", ""]  # fmt: skip
     header, rows = table_one(results)
-    rows.append(row("Inference (ms per 1000 samples)", "", [r.get("inference_ms_per_1000") for r in results], 1, None))
-    lines.append(markdown(header, rows))
+    lines.append(markdown(header, rows + [inference_row(results)]))
+    if not summary.get("ckpt_dir"):
+        lines += ["", "## Training used (per seed)", "", markdown(["Training", "", *header[2:]], training_rows(results))]
+    ego = (summary.get("ego_subset") or {}).get("models")
+    if ego:
+        lines += ["", f"## Test samples with an ego ({ego[0]['n_samples']} samples, the subset PiP is comparable on)", ""]
+        header, rows = table_one(ego)
+        lines.append(markdown(header, rows))
+    horizons = results[0].get("horizons_s", HORIZONS_S) if results else HORIZONS_S
     for r in results:
-        extras = {k: v for k, v in r.items() if k not in STANDARD_KEYS}
-        per_h = {k: v for k, v in extras.items() if isinstance(v, list) and len(v) == len(horizons)}
-        scalars = {k: v for k, v in extras.items() if finite(v) or isinstance(v, float)}
+        per_h = {k: v for k, v in r.get("extras", {}).items() if isinstance(v["mean"], list) and len(v["mean"]) == len(horizons)}
+        scalars = {k: v for k, v in r.get("extras", {}).items() if not isinstance(v["mean"], list)}
         if not per_h and not scalars:
             continue
         lines += ["", f"## {r['model']}: extra figures", ""]
+
+        def cell(mean, std):
+            return fmt(mean, 3) + (f" ± {fmt(std, 3)}" if std is not None else "")
+
         if per_h:
             lines += ["| Figure | " + " | ".join(f"{h} s" for h in horizons) + " |", "|---|" + "---:|" * len(horizons)]
             for k, v in per_h.items():
-                lines.append(f"| {EXTRA_LABELS.get(k, k)} (`{k}`) | " + " | ".join(fmt(x, 3) for x in v) + " |")
+                stds = v["std"] or [None] * len(v["mean"])
+                lines.append(f"| {EXTRA_LABELS.get(k, k)} (`{k}`) | " + " | ".join(cell(m, s) for m, s in zip(v["mean"], stds)) + " |")
             lines.append("")
         if scalars:
             lines += ["| Figure | Value |", "|---|---:|"]
             for k, v in scalars.items():
-                lines.append(f"| {EXTRA_LABELS.get(k, k)} (`{k}`) | {fmt(v, 3)} |")
-    notes = [(r["model"], r["note"]) for r in results if r.get("note")]
+                lines.append(f"| {EXTRA_LABELS.get(k, k)} (`{k}`) | {cell(v['mean'], v['std'])} |")
+    notes = [(r["model"], t) for r in results for t in r.get("notes", [])]
     if notes:
         lines += ["", "## Notes", ""] + [f"- **{m}**: {t}" for m, t in notes]
-    sources = [(r["model"], r["checkpoint"]) for r in results if r.get("checkpoint")]
-    if sources:
-        lines += ["", "## Checkpoints", ""] + [f"- **{m}**: `{c}`" for m, c in sources]
+    runs = [(r["model"], x["seed"], x["run"] or x["checkpoint"]) for r in results for x in r.get("runs", []) if x.get("run") or x.get("checkpoint")]
+    if runs:
+        lines += ["", "## Runs", ""] + [f"- **{m}**, seed {s}: `{p}`" for m, s, p in runs]
     return "\n".join(lines) + "\n"

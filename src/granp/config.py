@@ -26,9 +26,14 @@ class TrainConfig:
     # optimisation (paper: Adam, learning rate 5e-4)
     lr: float = 5e-4
     batch_size: int = 128  # target samples per batch
-    max_epochs: int = 100
+    max_epochs: int | None = 100  # None: no limit in epochs (the benchmark's budgets are steps and samples)
     max_steps: int | None = None  # optimiser steps; with max_epochs, whichever comes first
+    max_samples: int | None = None  # training target samples seen; stops at the step that reaches it
     max_minutes: float | None = None
+    # Early stopping: stop after `patience` validation checks without a better monitored value (None: off);
+    # validation each time another `val_every_n_samples` training samples were seen (None: at each epoch's end).
+    patience: int | None = None
+    val_every_n_samples: int | None = None
     seed: int = 0
     checkpoint_every_n_steps: int = 200  # resume point (checkpoints/last.ckpt), besides every epoch's end
     grad_clip: float = 5.0
@@ -44,15 +49,18 @@ class TrainConfig:
     options: dict = field(default_factory=dict)
 
     def __post_init__(self):
-        from granp.models.registry import model_options
+        from granp.models.registry import model_class, model_options
 
         check_types(self)
         for name, ok, need in (
             ("lr", self.lr > 0, "positive"),
             ("batch_size", self.batch_size >= 1, "at least 1"),
-            ("max_epochs", self.max_epochs >= 1, "at least 1"),
+            ("max_epochs", self.max_epochs is None or self.max_epochs >= 1, "at least 1"),
             ("max_steps", self.max_steps is None or self.max_steps >= 1, "at least 1"),
+            ("max_samples", self.max_samples is None or self.max_samples >= 1, "at least 1"),
             ("max_minutes", self.max_minutes is None or self.max_minutes > 0, "positive"),
+            ("patience", self.patience is None or self.patience >= 1, "at least 1"),
+            ("val_every_n_samples", self.val_every_n_samples is None or self.val_every_n_samples >= 1, "at least 1"),
             ("seed", 0 <= self.seed < 2**32, "in 0 .. 2^32 - 1"),
             ("checkpoint_every_n_steps", self.checkpoint_every_n_steps >= 1, "at least 1"),
             ("grad_clip", self.grad_clip >= 0, "0 (off) or positive"),
@@ -63,6 +71,9 @@ class TrainConfig:
         check_trainer_options(self)
         if not isinstance(self.options, dict):
             raise GranpError(f"option 'options': expected a mapping of the model's options, got {self.options!r}")
+        if not model_class(self.model).needs_training:
+            raise GranpError(f"option 'model': '{self.model}' is not trained (granp evaluate --model {self.model} fits it "
+                             "on the evaluated data's training split)")  # fmt: skip
         # Resolve the model's options now, so the saved config lists every value used.
         self.options = asdict(model_options(self.model, self.options))
 
@@ -97,7 +108,7 @@ class TrainConfig:
 
     @property
     def budget(self) -> dict:
-        return {"max_epochs": self.max_epochs, "max_steps": self.max_steps, "max_minutes": self.max_minutes}
+        return {k: getattr(self, k) for k in BUDGET_KEYS}
 
     def save(self, path: Path) -> None:
         from granp.atomic import atomic_path
@@ -106,6 +117,10 @@ class TrainConfig:
             tmp.write_text(yaml.safe_dump(self.to_dict(), sort_keys=False))
 
 
+# How long to train; a resumed run may change them (a finished run is reused only with the same).
+BUDGET_KEYS = ("max_epochs", "max_steps", "max_samples", "max_minutes", "patience")
+# `granp benchmark` and `granp sweep`: the budget every run gets unless told otherwise (granp.training.budget).
+BENCHMARK_BUDGET = {"max_steps": None, "max_samples": 200_000, "patience": 5, "val_every_n_samples": 20_000}
 # Options that go to Lightning's Trainer (and the data loaders); a YAML file may group them under `trainer:`.
 TRAINER_KEYS = ("accelerator", "devices", "strategy", "precision", "deterministic", "num_workers", "logger")
 LOGGERS = ("csv", "tensorboard")

@@ -9,12 +9,11 @@ from pathlib import Path
 import torch
 
 from granp.atomic import atomic_path
-from granp.datasets.prepared import PreparedData, check_protocol, make_loader
+from granp.datasets.prepared import PreparedData, check_protocol
 from granp.datasets.protocol import Protocol
 from granp.errors import GranpError
 from granp.metrics.trajectory import HORIZONS_S, TrajectoryMetrics
-from granp.models.cv import ConstantVelocity
-from granp.models.registry import model_class
+from granp.models.registry import build_model, model_class, model_options
 from granp.progress import bar
 from granp.runs import load_checkpoint, resolve_device
 
@@ -23,11 +22,11 @@ def evaluate(model: str, data: str | Path, split: str = "test", ckpt: str | Path
              batch_size: int = 512, seed: int = 0, ablate: str | None = None, device: str | None = None,
              progress: bool = False, ego_only: bool = False) -> dict:  # fmt: skip
     """Metrics of `model` on `split`; `ablate` (GRANP: deterministic, latent or context) knocks out one
-    part of the neural process (see GRANP.set_ablation). `device`: where a trained model runs
-    (auto: cuda if this machine has one, else cpu; constant velocity always runs on the CPU).
+    part of the neural process (see GRANP.set_ablation). `device`: where the model runs (auto: cuda
+    if this machine has one, else cpu). A model that needs no training (constant velocity) takes no
+    `ckpt`: it is fitted on `data`'s own training split here.
     `ego_only`: only the samples that have an ego (granp.datasets.ego; PiP's comparable subset)."""
-    if model != "cv":
-        model_class(model)  # fails clearly on an unknown name
+    cls = model_class(model)  # fails clearly on an unknown name
     prepared = PreparedData(data)
     ds = prepared.split(split)
     if ego_only:
@@ -38,46 +37,52 @@ def evaluate(model: str, data: str | Path, split: str = "test", ckpt: str | Path
         raise GranpError(f"{data}: the {split} split is empty")
     metrics = TrajectoryMetrics(prepared.protocol.rate_hz)
     extra: dict = {}
-    loader = make_loader(ds, batch_size, shuffle=False)
-    torch.manual_seed(seed)
-    if model == "cv":
-        predictor = ConstantVelocity.fit(prepared.split("train"), seed=seed)
-        t0 = time.perf_counter()
-        for batch in bar(loader, f"{model}, {split}", "batch", progress):
-            metrics.update(predictor.predict(batch), batch["fut"], batch)
-        elapsed = time.perf_counter() - t0
-        extra["note"] = "constant velocity from the last history step; Gaussian spread per horizon fitted on the training split"
+    where = resolve_device(device)
+    if not cls.needs_training:
+        net = build_model(model, model_options(model, {}), prepared.stats, prepared.protocol)
+        net.setup_training(prepared.split("train"), seed)
+        net.to(where).eval()
     else:
         if ckpt is None:
             raise GranpError(f"--ckpt is required for --model {model}")
-        where = resolve_device(device)
         module = load_checkpoint(ckpt, model, device=where)
         check_protocol(prepared.protocol, Protocol(**module.hparams.protocol), Path(data) / "summary.json")
         net = module.model
-        if ablate is not None:
-            if not hasattr(net, "set_ablation"):
-                raise GranpError(f"--ablate: a {model} model has no neural process to ablate")
-            net.set_ablation(ablate, ds, prepared.split("train"), batch_size, seed)
-        loader = net.make_loader(ds, batch_size, training=False)
-        # A model may add its own figures (GRANP: the z-sampled NLL) through an accumulator.
-        extras = net.evaluation_extras(prepared.protocol, seed) if hasattr(net, "evaluation_extras") else None
-        elapsed = 0.0
-        from lightning.fabric.utilities.apply_func import move_data_to_device
+        extra["checkpoint"] = str(ckpt)
+    extra["device"] = str(where)
+    if net.note is not None:
+        extra["note"] = net.note
+    if ablate is not None:
+        if ablate not in net.ablations:
+            raise GranpError(f"--ablate: a {model} model has no neural process to ablate")
+        net.set_ablation(ablate, ds, prepared.split("train"), batch_size, seed)
+    loader = net.make_loader(ds, batch_size, training=False)
+    # A model may add its own figures (GRANP: the z-sampled NLL) through an accumulator.
+    extras = net.evaluation_extras(prepared.protocol, seed)
+    from lightning.fabric.utilities.apply_func import move_data_to_device
 
-        for batch in bar(loader, f"{model}, {split}", "batch", progress):
-            batch = move_data_to_device(batch, where)
-            t0 = time.perf_counter()
-            with torch.no_grad():
-                pred = net.predict(batch)
-            if where.type == "cuda":
-                torch.cuda.synchronize(where)  # the kernels have run when the clock stops
-            elapsed += time.perf_counter() - t0
-            metrics.update(pred, batch["fut"], batch)
-            if extras is not None:
-                extras.update(batch)
+    # Inference time, measured alike for every model: predict() alone, batches of `batch_size`, after one
+    # untimed warm-up batch (first-call allocations), with the threads the caller set (recorded below).
+    with torch.no_grad():
+        net.predict(move_data_to_device(next(iter(loader)), where))
+    torch.manual_seed(seed)
+    elapsed = 0.0
+    for batch in bar(loader, f"{model}, {split}", "batch", progress):
+        batch = move_data_to_device(batch, where)
+        t0 = time.perf_counter()
+        with torch.no_grad():
+            pred = net.predict(batch)
+        if where.type == "cuda":
+            torch.cuda.synchronize(where)  # the kernels have run when the clock stops
+        elapsed += time.perf_counter() - t0
+        metrics.update(pred, batch["fut"], batch)
         if extras is not None:
-            extra.update(extras.compute())
-        extra["checkpoint"], extra["device"] = str(ckpt), str(where)
+            extras.update(batch)
+    if extras is not None:
+        extra.update(extras.compute())
+    # A model without a likelihood (S-GAN) has its figures computed, but tables show none (granp.table).
+    extra["likelihood"] = bool(getattr(net, "has_likelihood", True))
+    extra["inference"] = {"batch_size": batch_size, "threads": torch.get_num_threads(), "warmup_batches": 1}
     result = {"model": model, "split": split, "n_samples": len(ds), "horizons_s": HORIZONS_S, **metrics.compute(), **extra}
     if ego_only:
         result["subset"] = "samples with an ego (granp.datasets.ego)"

@@ -15,7 +15,7 @@ from pathlib import Path
 from granp.atomic import atomic_path
 from granp.errors import GranpError
 from granp.runs import RUN_INFO
-from granp.table import markdown, table_one
+from granp.table import inference_row, markdown, table_one
 
 
 def _html_cell(text: str) -> str:
@@ -80,7 +80,12 @@ def write_report(run: str | Path, benchmark: str | Path | None = None, sweep: st
         raise GranpError(f"{run}: no eval_*.json; run `granp evaluate ... --json {run}/eval_MODEL.json` first")
     results = [_read_json(p) for p in evals]
     results.sort(key=lambda r: (r["model"] != "cv", r["model"]))
-    bench = _read_json(Path(benchmark) / "benchmark.json", "granp benchmark") if benchmark is not None else None
+    if benchmark is not None:
+        from granp.benchmark import read_benchmark
+
+        bench = read_benchmark(benchmark)
+    else:
+        bench = None
     sweep_data = _read_json(Path(sweep) / "sweep.json", "granp sweep") if sweep is not None else None
 
     from granp.datasets.prepared import PreparedData
@@ -107,8 +112,18 @@ def write_report(run: str | Path, benchmark: str | Path | None = None, sweep: st
         ("table", *table_one([{**r["agent"], "model": r["model"]} for r in results])),
     ]
     if bench is not None:
-        blocks += [("h2", "Benchmark (the paper's Table I, same harness for every model)"),
-                   ("table", *table_one(bench["models"]))]  # fmt: skip
+        from granp.benchmark import describe
+
+        ego = bench["ego_subset"]["models"]
+        header, rows = table_one(bench["models"])
+        blocks += [("h2", "Benchmark (the paper's Table I, same harness for every model)"), ("p", describe(bench)),
+                   ("p", f"Test split, {bench['models'][0]['n_samples']} samples:"),
+                   ("table", header, rows + [inference_row(bench["models"])]),
+                   ("p", f"Test samples with an ego ({ego[0]['n_samples']}, the subset PiP is comparable on):"),
+                   ("table", *table_one(ego))]  # fmt: skip
+        figure = Path(benchmark) / "benchmark.png"
+        if figure.is_file():
+            blocks.append(("img", figure, "RMSE and NLL against horizon, mean over seeds, band: ± one standard deviation"))
     blocks.append(("h2", "Predictions on two test cases"))
     png = case_figure(model, split, figs / "cases", name)[0]
     blocks.append(("img", png, "history (grey), ground truth (yellow), predicted mean (red dashed), 95 % ellipses at 1-5 s"))
@@ -118,7 +133,7 @@ def write_report(run: str | Path, benchmark: str | Path | None = None, sweep: st
         png = uncertainty_figure(model, split, idx, figs / f"uncertainty_{case}", f"{name}: {case}")[0]
         blocks.append(("img", png, f"{case}: history (grey), prediction (red), ground truth (yellow), 95 % region (pink)"))
     blocks.append(("h2", "GAT attention (Fig. 3)"))
-    if not hasattr(model, "attention"):
+    if not model.has_graph_attention:
         blocks.append(("p", f"{model.__class__.__name__} has no graph attention to draw."))
     else:
         for case in CASES:

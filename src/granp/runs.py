@@ -23,6 +23,7 @@ from pathlib import Path
 
 from lightning.pytorch.callbacks import Callback
 
+from granp.config import BUDGET_KEYS  # how long to train: a resumed run may change it
 from granp.errors import GranpError
 
 CONFIG_NAME = "config.yaml"
@@ -79,11 +80,11 @@ def resolve_device(device: str | None = None):
     return resolved
 
 
-def load_checkpoint(path: str | Path, model: str | None = None, needs: str | None = None, device: str | None = "cpu"):
+def load_checkpoint(path: str | Path, model: str | None = None, needs_graph_attention: bool = False, device: str | None = "cpu"):
     """The LitModel of a checkpoint, on `device` (see resolve_device; default the CPU), in eval mode.
 
-    `model` refuses a checkpoint of another model; `needs` (a method name, e.g.
-    "attention") refuses a model that lacks that ability. Both with one line naming the file.
+    `model` refuses a checkpoint of another model; `needs_graph_attention` one of a model without
+    graph attention (TrajectoryModel.has_graph_attention). Both with one line naming the file.
     """
     from granp.models.registry import model_class
     from granp.training.lit_model import LitModel
@@ -98,8 +99,8 @@ def load_checkpoint(path: str | Path, model: str | None = None, needs: str | Non
         cls = model_class(kind)
     except GranpError as exc:
         raise GranpError(f"{path}: {exc}") from None
-    if needs is not None and not hasattr(cls, needs):
-        raise GranpError(f"{path}: a {kind} checkpoint; this command needs a model with {needs} (granp)")
+    if needs_graph_attention and not cls.has_graph_attention:
+        raise GranpError(f"{path}: a {kind} checkpoint; this command needs a model with attention (granp)")
     try:
         module = LitModel(hp["config"], hp["stats"], hp["protocol"])
         module.load_state_dict(ckpt["state_dict"])
@@ -128,8 +129,6 @@ def run_info(out: str | Path) -> dict | None:
         raise GranpError(f"{path}: truncated or not JSON ({exc})") from None
 
 
-# How long to train: a resumed run may change it (a finished run is reused only with the same).
-BUDGET_KEYS = ("max_epochs", "max_steps", "max_minutes")
 # How often to save and where the curves go: changes nothing that is trained.
 SAVING_KEYS = ("checkpoint_every_n_steps", "logger")
 
@@ -183,10 +182,11 @@ def write_run(out: Path, cfg, data: str | Path, data_sha256: str) -> None:
         tmp.write_text(json.dumps(info, indent=2) + "\n")
 
 
-def mark_finished(out: Path) -> None:
+def mark_finished(out: Path, used: dict | None = None) -> None:
+    """run.json says the run finished, and what it used (granp.training.budget.used: steps, samples seen, ...)."""
     from granp.atomic import atomic_path
 
-    info = {**(run_info(out) or {}), "finished": True}
+    info = {**(run_info(out) or {}), "finished": True, **({"used": used} if used else {})}
     with atomic_path(out / RUN_INFO) as tmp:
         tmp.write_text(json.dumps(info, indent=2) + "\n")
 

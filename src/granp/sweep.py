@@ -17,35 +17,38 @@ def run_name(hidden: int, heads: int) -> str:
     return f"hidden{hidden}_heads{heads}"
 
 
-def run_sweep(data: str | Path, hidden: list[int], heads: list[int], out: str | Path, max_minutes_per_run: float,
+def run_sweep(data: str | Path, hidden: list[int], heads: list[int], out: str | Path, budget: dict | None = None,
               seed: int = 0, log=print, trainer: dict | None = None, progress: bool = False) -> dict:  # fmt: skip
-    """Train and evaluate every combination with the same budget and seed; finished runs are kept.
+    """Train and evaluate every combination with the same budget (granp.training.budget.full_budget; None:
+    granp.config.BENCHMARK_BUDGET) and seed; finished runs are kept.
     `trainer`: hardware options (granp.config.TRAINER_KEYS) for every run; `progress`: a bar over runs on
     stderr (when it is a terminal), and `log` gets one line per finished run with its figures."""
     from granp.datasets.prepared import PreparedData
     from granp.evaluate import evaluate, summary_line, write_json
     from granp.progress import bar
     from granp.runs import finished_checkpoint, resume_checkpoint
+    from granp.training.budget import full_budget
     from granp.training.train import check_hardware, train
 
     out = Path(out)
     bad = [(h, k) for h in hidden for k in heads if h % k]  # checked before any run is trained
     if bad:
         raise GranpError(f"hidden size {bad[0][0]} is not divisible by {bad[0][1]} heads (the cross-attention needs it)")
-    trainer = trainer or {}
-    check_hardware(TrainConfig(max_minutes=max_minutes_per_run, seed=seed, **trainer))  # before any run is trained
+    trainer, budget = trainer or {}, full_budget(budget)
+    check_hardware(TrainConfig(seed=seed, **budget, **trainer))  # before any run is trained
     data_sha256 = PreparedData(data).sha256
     runs = []
     combinations = [(h, k) for h in hidden for k in heads]
     for h, k in bar(combinations, "sweep", "run", progress):
         run = out / "runs" / run_name(h, k)
         result_path = run / "eval_test.json"
-        cfg = TrainConfig(max_minutes=max_minutes_per_run, seed=seed, options={"hidden": h, "heads": k}, **trainer)
+        cfg = TrainConfig(seed=seed, options={"hidden": h, "heads": k}, **budget, **trainer)
         # A finished run is reused only with the same options, budget, seed and data (else refused).
         best = finished_checkpoint(run, cfg, data_sha256)
         if best is None:
             resume = resume_checkpoint(run) is not None
-            log(f"{run_name(h, k)}: {'resuming' if resume else 'training'} ({max_minutes_per_run:g} min budget)")
+            limits = ", ".join(f"{key} {v}" for key, v in budget.items() if v is not None)
+            log(f"{run_name(h, k)}: {'resuming' if resume else 'training'} ({limits})")
             best = train(data, run, cfg, resume=resume, progress=False)
         r = _earlier_result(result_path)
         if r.get("data_sha256") == data_sha256 and r.get("checkpoint") == str(best) and r.get("seed") == seed:
@@ -56,7 +59,7 @@ def run_sweep(data: str | Path, hidden: list[int], heads: list[int], out: str | 
         log(f"{run_name(h, k)}: {summary_line(r)}")
         runs.append({"hidden": h, "heads": k, "rmse_m": r["rmse_m"], "nll_nats_m": r["nll_nats_m"],
                      "coverage95": r["coverage95"], "n_samples": r["n_samples"]})  # fmt: skip
-    sweep = {"data": str(Path(data).resolve()), "max_minutes_per_run": max_minutes_per_run, "seed": seed,
+    sweep = {"data": str(Path(data).resolve()), "budget": budget, "seed": seed,
              "horizons_s": HORIZONS_S, "runs": runs}  # fmt: skip
     with atomic_path(out / "sweep.json") as tmp:
         tmp.write_text(json.dumps(sweep, indent=2) + "\n")
@@ -101,6 +104,7 @@ def sweep_figure(sweep: dict, out_stem: Path) -> list[Path]:
         ax.set_title(f"({letter}) {ylabel} against {xkey} ({fixed})", fontsize=10)
         ax.grid(alpha=0.3)
     axes[0, 0].legend(fontsize=8, title="horizon")
-    fig.suptitle(f"GRANP sensitivity, {sweep['max_minutes_per_run']:g} min training per run, seed {sweep['seed']}", fontsize=10)
+    limits = ", ".join(f"{k} {v}" for k, v in sweep["budget"].items() if v is not None)
+    fig.suptitle(f"GRANP sensitivity, the same budget per run ({limits}), seed {sweep['seed']}", fontsize=10)
     fig.tight_layout()
     return save_figure(fig, out_stem)

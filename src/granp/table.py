@@ -2,9 +2,12 @@
 
 `table_one` gives the header and rows as cell strings, the best value of a row in
 Markdown bold: lowest RMSE and NLL, coverage closest to 0.95, compared on the values
-as shown (ties all bold), only where at least two models have the figure. `markdown`
-renders them for benchmark.md and report.md (report.html reads the same rows),
-`text` for the terminal (`granp evaluate`).
+as shown (ties all bold), only where at least two models have the figure. A result
+with `KEY_std` lists (a benchmark over seeds, granp.benchmark) shows "mean ± std". A
+model without a likelihood (`"likelihood": false`, S-GAN) shows DASH for NLL and
+coverage, as the paper. `inference_row` and `training_rows` add the benchmark's rows.
+`markdown` renders them for benchmark.md and report.md (report.html reads the same
+rows), `text` for the terminal (`granp evaluate`).
 """
 
 from __future__ import annotations
@@ -19,6 +22,7 @@ METRICS = (  # key, label, decimals, which value is best
     ("nll_nats_m", "NLL (nats, m)", 2, "min"),
     ("coverage95", "95 % coverage", 3, "target95"),
 )
+LIKELIHOOD_KEYS = ("nll_nats_m", "coverage95")  # figures of a predicted density: none for a model without one
 
 
 def finite(x) -> bool:
@@ -33,8 +37,9 @@ def fmt(x, digits: int) -> str:
     return f"{x:.{digits}f}" if isinstance(x, float) else str(x)
 
 
-def row(label: str, time: str, values: list, digits: int, best: str | None) -> list[str]:
-    """One row's cells; `best` is "min", "target95" (closest to 0.95) or None (nothing marked)."""
+def row(label: str, time: str, values: list, digits: int, best: str | None, stds: list | None = None) -> list[str]:
+    """One row's cells; `best` is "min", "target95" (closest to 0.95) or None (nothing marked); `stds`:
+    a standard deviation per value, shown as "value ± std" (best still chosen on the values)."""
     shown = [fmt(v, digits) for v in values]
     scored = [(float(s) if best == "min" else abs(float(s) - 0.95)) if finite(v) else None for v, s in zip(values, shown)]
     present = [s for s in scored if s is not None]
@@ -42,10 +47,14 @@ def row(label: str, time: str, values: list, digits: int, best: str | None) -> l
     if best and len(present) > 1:
         top = min(present)
         marks = [s is not None and math.isclose(s, top, abs_tol=1e-12) for s in scored]
-    return [label, time, *(f"**{s}**" if m else s for s, m in zip(shown, marks))]
+    cells = shown if stds is None else [f"{c} ± {fmt(d, digits)}" if finite(v) and finite(d) else c
+                                         for c, v, d in zip(shown, values, stds)]  # fmt: skip
+    return [label, time, *(f"**{c}**" if m else c for c, m in zip(cells, marks))]
 
 
 def _at(result: dict, key: str, i: int):
+    if key in LIKELIHOOD_KEYS and result.get("likelihood") is False:
+        return None
     v = result.get(key)
     return v[i] if isinstance(v, list) and len(v) > i else None
 
@@ -53,11 +62,31 @@ def _at(result: dict, key: str, i: int):
 def table_one(results: list[dict]) -> tuple[list[str], list[list[str]]]:
     """Header ["Metric", "Time", model, ...] and the 15 rows (3 metrics x 5 horizons)."""
     horizons = results[0].get("horizons_s", HORIZONS_S) if results else HORIZONS_S
+    with_std = any(f"{key}_std" in r for r in results for key, *_ in METRICS)
     rows = []
     for key, label, digits, best in METRICS:
         for i, h in enumerate(horizons):
-            rows.append(row(label if i == 0 else "", f"{h} s", [_at(r, key, i) for r in results], digits, best))
+            stds = [_at(r, f"{key}_std", i) for r in results] if with_std else None
+            rows.append(row(label if i == 0 else "", f"{h} s", [_at(r, key, i) for r in results], digits, best, stds))
     return ["Metric", "Time", *(r["model"] for r in results)], rows
+
+
+def inference_row(results: list[dict]) -> list[str]:
+    """Inference time per 1000 samples (granp.evaluate measures it; mean ± std over seeds where given)."""
+    values = [r.get("inference_ms_per_1000") for r in results]
+    stds = [r.get("inference_ms_per_1000_std") for r in results] if any("inference_ms_per_1000_std" in r for r in results) else None
+    return row("Inference (ms per 1000 samples)", "", values, 1, None, stds)
+
+
+def training_rows(results: list[dict]) -> list[list[str]]:
+    """What each model's training used (a benchmark entry's `used`: one value per seed), one row per figure."""
+    def cell(r, key):
+        values = [v for v in (r.get("used") or {}).get(key, []) if v is not None]
+        return " / ".join(str(v) for v in values) if values else DASH
+
+    labels = (("batch_size", "Batch size"), ("steps", "Optimiser steps"), ("samples_seen", "Training samples seen"),
+              ("epochs", "Epochs"), ("stopped_by", "Stopped by"))  # fmt: skip
+    return [[label, "", *(cell(r, key) for r in results)] for key, label in labels]
 
 
 def markdown(header: list[str], rows: list[list[str]]) -> str:

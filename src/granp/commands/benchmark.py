@@ -1,26 +1,34 @@
-"""`granp benchmark`: several models trained (or loaded) and evaluated alike: the paper's Table I."""
+"""`granp benchmark`: several models trained (or loaded) and evaluated alike over seeds: the paper's Table I."""
 
 from __future__ import annotations
 
 import argparse
 
-from granp.cli_args import add_trainer_arguments, positive_float, seed, trainer_options
+from granp.cli_args import add_budget_arguments, add_trainer_arguments, budget_options, seed_list, trainer_options
+from granp.config import BENCHMARK_BUDGET
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.description = (
-        "Train each model with the same time budget and seed (or load DIR/NAME.ckpt from --ckpt-dir), "
-        "evaluate each on the test split with the same metrics, and write OUT/benchmark.json (one evaluation per "
-        "model, as from granp evaluate) and OUT/benchmark.md (RMSE and NLL at 1-5 s, one column per model, best in "
-        "bold, 95 %% coverage and inference time per 1000 samples)."
+        "Train each model once per seed with the same budget (optimiser steps, training samples seen, early stopping "
+        "on validation; the config files' epochs do not count), or load DIR/NAME.ckpt from --ckpt-dir; evaluate every "
+        "run on the test split and on its samples that have an ego, with the same metrics and inference timing; write "
+        "OUT/benchmark.json (mean and standard deviation over seeds; schema in docs/benchmark_schema.md), "
+        "OUT/benchmark.md (Table I: RMSE, NLL and 95 %% coverage at 1-5 s, one column per model, best in bold, "
+        "inference time per 1000 samples; the ego-subset table; what training used) and OUT/benchmark.png/.svg. "
+        "Finished runs are kept and reused while data, seed, budget and configuration are the same, also in a later "
+        "session; an interrupted benchmark resumes."
     )
     p.add_argument("--data", required=True, help="prepared dataset folder")
     p.add_argument("--models", default="cv,slstm,cslstm,nlslstm,pip,sgan,granp", help="comma-separated model names")
     p.add_argument("--out", required=True, help="output folder")
-    p.add_argument("--max-minutes-per-model", type=positive_float, default=20.0, help="training budget per model (default 20)")
-    p.add_argument("--seed", type=seed, default=0, help="random seed (default 0)")
-    p.add_argument("--ckpt-dir", default=None, help="load NAME.ckpt from this folder instead of training")
+    p.add_argument("--seeds", type=seed_list, default=[0], help="comma-separated seeds, one run per model and seed (default 0)")
+    p.add_argument("--overrides", default=None, metavar="YAML",
+                   help="model name -> options changed for this benchmark (e.g. a pre-training schedule that fits the "
+                   "budget); recorded in benchmark.json")  # fmt: skip
+    p.add_argument("--ckpt-dir", default=None, help="load NAME.ckpt from this folder instead of training (one seed)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    add_budget_arguments(p, BENCHMARK_BUDGET)
     add_trainer_arguments(p)
 
 
@@ -29,6 +37,6 @@ def run(args: argparse.Namespace) -> None:
     from granp.progress import say
 
     models = [m.strip() for m in args.models.split(",") if m.strip()]
-    out = run_benchmark(args.data, models, args.out, args.max_minutes_per_model, args.seed, args.ckpt_dir,
-                        trainer=trainer_options(args), log=say, progress=not args.quiet)  # fmt: skip
-    print(f"wrote {out / 'benchmark.json'} and {out / 'benchmark.md'}")
+    out = run_benchmark(args.data, models, args.out, args.seeds, budget_options(args), args.ckpt_dir,
+                        overrides=args.overrides, trainer=trainer_options(args), log=say, progress=not args.quiet)  # fmt: skip
+    print(f"wrote {out / 'benchmark.json'}, {out / 'benchmark.md'} and {out / 'benchmark.png'} (.svg)")

@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import argparse
 
-from granp.cli_args import add_trainer_arguments, positive_float, seed, trainer_options
+from granp.cli_args import add_budget_arguments, add_trainer_arguments, budget_options, seed, trainer_options
+from granp.config import BENCHMARK_BUDGET
 
 
 def _int_list(text: str) -> list[int]:
@@ -19,7 +20,7 @@ def _int_list(text: str) -> list[int]:
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.description = (
-        "Train every combination with the same time budget and seed, evaluate each on the test split, "
+        "Train every combination with the same budget (optimiser steps, training samples seen, early stopping) and seed, evaluate each on the test split, "
         "write OUT/sweep.json and Fig. 4 (RMSE and NLL against heads and against hidden size, one line per horizon). "
         "Finished runs are kept on a rerun; an interrupted one resumes."
     )
@@ -27,9 +28,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--hidden", type=_int_list, default=[16, 32, 64, 128], help="hidden sizes (default 16,32,64,128)")
     p.add_argument("--heads", type=_int_list, default=[2, 4, 8], help="attention heads (default 2,4,8)")
     p.add_argument("--out", required=True, help="output folder")
-    p.add_argument("--max-minutes-per-run", type=positive_float, default=10.0, help="training budget per run (default 10)")
     p.add_argument("--seed", type=seed, default=0, help="random seed (default 0)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    add_budget_arguments(p, BENCHMARK_BUDGET)
     add_trainer_arguments(p)
 
 
@@ -39,7 +40,7 @@ def run(args: argparse.Namespace) -> None:
     from granp.progress import say
     from granp.sweep import run_sweep, sweep_figure
 
-    sweep = run_sweep(args.data, args.hidden, args.heads, args.out, args.max_minutes_per_run, args.seed,
+    sweep = run_sweep(args.data, args.hidden, args.heads, args.out, budget_options(args), args.seed,
                       trainer=trainer_options(args), log=say, progress=not args.quiet)  # fmt: skip
     for path in sweep_figure(sweep, Path(args.out) / "sweep"):
         print(f"wrote {path}")

@@ -17,6 +17,7 @@ from granp.datasets.datamodule import PreparedDataModule
 from granp.errors import GranpError
 from granp.runs import (BEST, CHECKPOINTS, LAST, ResumePoints, StepSeeds, TrainingInterrupted, atomic_checkpoint_io,
                         check_new_run, check_resumable, mark_finished, write_run)  # fmt: skip
+from granp.training.budget import budget_callbacks, monitor_of, trainer_budget, used
 from granp.training.init import init_stats, load_init_weights
 from granp.training.lit_model import LitModel
 
@@ -27,6 +28,8 @@ def quiet_lightning() -> None:
     warnings.filterwarnings("ignore", ".*does not have many workers.*")
     warnings.filterwarnings("ignore", ".*GPU available but not used.*")
     warnings.filterwarnings("ignore", ".*Checkpoint directory .* exists and is not empty.*")
+    # Validation metrics are gathered across processes before they are logged: every process logs the same value.
+    warnings.filterwarnings("ignore", ".*when logging on epoch level in distributed setting.*")
 
 
 def make_trainer(cfg: TrainConfig, **kwargs) -> L.Trainer:
@@ -35,14 +38,10 @@ def make_trainer(cfg: TrainConfig, **kwargs) -> L.Trainer:
     hardware = {k: getattr(cfg, k) for k in ("accelerator", "devices", "strategy", "precision", "deterministic")}
     asked = ", ".join(f"{k}={v}" for k, v in hardware.items())
     try:
-        trainer = L.Trainer(**hardware, **kwargs)
+        # PreparedDataModule gives each process its share itself (exact resume, no padded repeats).
+        trainer = L.Trainer(**hardware, use_distributed_sampler=False, **kwargs)
     except (ValueError, RuntimeError, TypeError, ImportError, MisconfigurationException) as exc:
         raise GranpError(f"trainer options ({asked}): {' '.join(str(exc).split())}") from None
-    if trainer.world_size > 1:
-        # The exact-resume loader (ResumableLoader) has no distributed sampler yet: refused rather than
-        # failing inside Lightning after the run folder is written.
-        raise GranpError(f"trainer options ({asked}): {trainer.world_size} processes; multi-process training "
-                         "is not supported yet, use one device")  # fmt: skip
     return trainer
 
 
@@ -104,18 +103,18 @@ def train(data: str | Path, out: str | Path, cfg: TrainConfig, resume: bool = Fa
         module.model.setup_training(train_split, cfg.seed)
 
     ckpt_dir = out / CHECKPOINTS
+    metric, mode = monitor_of(module.model)
     callbacks = [
-        ModelCheckpoint(dirpath=ckpt_dir, filename=Path(BEST).stem, monitor="val_nll_nats_m", mode="min",
+        ModelCheckpoint(dirpath=ckpt_dir, filename=Path(BEST).stem, monitor=metric, mode=mode,
                         enable_version_counter=False),  # fmt: skip
+        *budget_callbacks(cfg, module.model),
         ResumePoints(ckpt_dir, cfg.checkpoint_every_n_steps),
         StepSeeds(cfg.seed),
     ]
     trainer = make_trainer(
         cfg,
         default_root_dir=out,
-        max_epochs=cfg.max_epochs,
-        max_steps=cfg.max_steps or -1,
-        max_time={"minutes": cfg.max_minutes} if cfg.max_minutes else None,
+        **trainer_budget(cfg),
         logger=make_logger(cfg, out),
         callbacks=callbacks,
         plugins=[atomic_checkpoint_io()],
@@ -124,7 +123,8 @@ def train(data: str | Path, out: str | Path, cfg: TrainConfig, resume: bool = Fa
         enable_model_summary=False,
         num_sanity_val_steps=0,
     )
-    write_run(out, cfg, data, data_sha256)
+    if trainer.is_global_zero:  # under DDP every process runs this function; one writes the run folder
+        write_run(out, cfg, data, data_sha256)
     try:
         trainer.fit(module, dm, ckpt_path=str(last) if resume else None, weights_only=True)
     except TrainingInterrupted:
@@ -134,6 +134,7 @@ def train(data: str | Path, out: str | Path, cfg: TrainConfig, resume: bool = Fa
             signal.signal(signal.SIGINT, signal.default_int_handler)  # Lightning left Ctrl-C ignored
             raise KeyboardInterrupt from None
         raise
-    mark_finished(out)
+    if trainer.is_global_zero:
+        mark_finished(out, used(trainer, cfg, len(train_split)))
     best = ckpt_dir / BEST
     return best if best.exists() else ckpt_dir / LAST
