@@ -161,6 +161,7 @@ TINY_CONFIG = {"batch_size": 48, "options": {"hidden": 16, "heads": 2, "context_
 
 # Small options of every registered model, so that every test runs in seconds on two cores.
 TINY_MODEL_OPTIONS = {
+    "cv": {},
     "granp": TINY_CONFIG["options"],
     "slstm": {"encoder_size": 16, "decoder_size": 16, "input_embedding": 8, "dyn_embedding": 8, "social_fc": 8,
               "pretrain_epochs": 0},

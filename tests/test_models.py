@@ -3,10 +3,11 @@ import pytest
 import torch
 
 from granp.datasets.prepared import PreparedData
+from granp.distributions import BivariateGaussian
 from granp.layers.conv_mlp import ConvMLP
 from granp.layers.gat import GATLayer
 from granp.losses.elbo import elbo_loss
-from granp.models.cv import ConstantVelocity, cv_extrapolation
+from granp.models.cv import CVOptions, cv_extrapolation, residual_cov
 from granp.models.granp import GranpOptions
 from granp.models.registry import build_model
 
@@ -92,10 +93,33 @@ def test_loss_decreases_on_a_tiny_batch(tiny_prepared):
 
 def test_cv_fit_spread(tiny_prepared):
     data = PreparedData(tiny_prepared)
-    cv = ConstantVelocity.fit(data.split("train"))
+    cv = build_model("cv", CVOptions(), data.stats, data.protocol)
+    assert not cv.needs_training and torch.equal(cv.cov, torch.eye(2).repeat(25, 1, 1))
+    cv.setup_training(data.split("train"), seed=0)
     assert cv.cov.shape == (25, 2, 2)
+    torch.testing.assert_close(cv.cov, residual_cov(data.split("train"), seed=0))
     var = cv.cov.diagonal(dim1=-2, dim2=-1)
     assert (var[1:] >= var[:-1] - 1e-6).all()  # spread grows with the horizon
+
+
+def test_cv_is_evaluated_with_the_spread_of_the_evaluated_sets_training_split(tiny_prepared):
+    from granp.config import TrainConfig
+    from granp.errors import GranpError
+    from granp.evaluate import evaluate
+    from granp.metrics.trajectory import TrajectoryMetrics
+
+    data = PreparedData(tiny_prepared)
+    result = evaluate("cv", tiny_prepared, "test")
+    test = data.split("test")
+    batch = test.batch(np.arange(len(test)))
+    cov = residual_cov(data.split("train"), seed=0)
+    mean = cv_extrapolation(batch["hist"], 25, 0.2)
+    metrics = TrajectoryMetrics(data.protocol.rate_hz)
+    metrics.update(BivariateGaussian.from_cov(mean, cov.expand(len(mean), -1, -1, -1)), batch["fut"], batch)
+    np.testing.assert_allclose(result["nll_nats_m"], metrics.compute()["nll_nats_m"], rtol=1e-5)
+    assert "checkpoint" not in result and result["note"].startswith("constant velocity")
+    with pytest.raises(GranpError, match="option 'model': 'cv' is not trained"):
+        TrainConfig(model="cv")
 
 
 def test_paper_context_batch_of_one_vehicle_is_skipped_not_a_crash(tiny_prepared):

@@ -16,6 +16,7 @@ from granp.runs import load_checkpoint, read_checkpoint
 from granp.training.train import train
 
 MODELS = sorted(_models())
+TRAINED = [name for name in MODELS if model_class(name).needs_training]  # cv: fitted, not trained
 HIDDEN = ("fut", "lat_label", "lon_label")  # what a prediction must not read (the target's own future and labels)
 
 pytestmark = pytest.mark.usefixtures("one_thread")
@@ -49,7 +50,7 @@ def test_every_model_has_tiny_options():
     assert set(TINY_MODEL_OPTIONS) == set(MODELS)
 
 
-@pytest.mark.parametrize("name", MODELS)
+@pytest.mark.parametrize("name", TRAINED)
 def test_training_loss_is_finite(name, data):
     torch.manual_seed(0)
     model = _fresh(name, data)
@@ -81,7 +82,7 @@ def test_prediction_never_reads_the_future_or_labels(name, data):
         _same(other, pred)
 
 
-@pytest.mark.parametrize("name", MODELS)
+@pytest.mark.parametrize("name", TRAINED)
 def test_checkpoint_round_trip(name, data, tiny_prepared, tmp_path):
     cfg = TrainConfig(model=name, batch_size=32, max_epochs=1, max_steps=3, options=TINY_MODEL_OPTIONS[name])
     best = train(tiny_prepared, tmp_path / "run", cfg, progress=False)

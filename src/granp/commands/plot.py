@@ -35,7 +35,7 @@ def run(args: argparse.Namespace) -> None:
     from granp.runs import load_checkpoint
 
     ckpt = Path(args.ckpt)
-    model = load_checkpoint(ckpt, needs="attention" if args.figure == "attention" else None).model
+    model = load_checkpoint(ckpt, needs_graph_attention=args.figure == "attention").model
     split = model.prediction_set(PreparedData(args.data).split(args.split))  # scene context: batches carry it
     title = f"{model.__class__.__name__} ({ckpt.name})"
     out = Path(args.out)

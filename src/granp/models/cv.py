@@ -7,10 +7,13 @@ an honest NLL.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 import torch
 
 from granp.distributions import BivariateGaussian
+from granp.models.base import TrajectoryModel
 
 
 def cv_extrapolation(hist: torch.Tensor, fut_steps: int, dt: float) -> torch.Tensor:
@@ -39,16 +42,28 @@ def residual_cov(split, max_samples: int = 50_000, seed: int = 0) -> torch.Tenso
     return (torch.einsum("stx,sty->txy", r, r) / max(len(r) - 1, 1)).float()
 
 
-class ConstantVelocity:
-    name = "cv"
+@dataclass
+class CVOptions:
+    """Constant velocity has no hyperparameters."""
 
-    def __init__(self, cov: torch.Tensor, fut_steps: int, dt: float):
-        self.cov, self.fut_steps, self.dt = cov, fut_steps, dt
 
-    @classmethod
-    def fit(cls, train_split, seed: int = 0) -> "ConstantVelocity":
-        proto = train_split.proto
-        return cls(residual_cov(train_split, seed=seed), proto.fut_steps, 1.0 / proto.rate_hz)
+class ConstantVelocity(TrajectoryModel):
+    """Registered as `cv`. Nothing is learnt by gradient steps: `setup_training` fits the spread on
+    the training split of the set it is evaluated on (granp.evaluate does this before every evaluation)."""
+
+    Options = CVOptions
+    needs_training = False
+    note = "constant velocity from the last history step; Gaussian spread per horizon fitted on the training split"
+
+    def __init__(self, options: CVOptions, stats: dict, protocol):
+        super().__init__()
+        self.options = options
+        self.fut_steps, self.dt = protocol.fut_steps, 1.0 / protocol.rate_hz
+        # A unit spread until setup_training fits it: a buffer, so it follows the model's device.
+        self.register_buffer("cov", torch.eye(2).repeat(protocol.fut_steps, 1, 1))
+
+    def setup_training(self, train_split, seed: int) -> None:
+        self.cov.copy_(residual_cov(train_split, seed=seed))
 
     def predict(self, batch: dict) -> BivariateGaussian:
         mean = cv_extrapolation(batch["hist"], self.fut_steps, self.dt)

@@ -78,7 +78,7 @@ class GranpOptions:
 class GRANP(TrajectoryModel):
     Options = GranpOptions
     takes_context_source = True  # the harness passes one in (granp.models.registry.build_model)
-    has_attention = True
+    has_graph_attention = True
     ablations = ABLATIONS
 
     def __init__(self, options: GranpOptions, stats: dict, protocol, context_source):
@@ -281,7 +281,7 @@ class GRANP(TrajectoryModel):
         return pred, posterior, ctx.prior
 
     @torch.no_grad()
-    def attention(self, batch: dict) -> torch.Tensor:
+    def graph_attention(self, batch: dict) -> torch.Tensor:
         """The target's attention in the second GAT layer per history step: [B, T, heads, V]."""
         _, attention = self.embed(batch, return_attention=True)
         return attention[-1][:, :, :, 0]

@@ -9,6 +9,7 @@ from granp.errors import GranpError
 
 def _models() -> dict:
     from granp.models.cslstm import CSLSTM
+    from granp.models.cv import ConstantVelocity
     from granp.models.granp import GRANP
     from granp.models.nlslstm import NLSLSTM
     from granp.models.pip import PiP
@@ -16,7 +17,7 @@ def _models() -> dict:
     from granp.models.slstm import SLSTM
     from granp.models.slstm_ar import SLSTMAR
 
-    return {"granp": GRANP, "slstm": SLSTM, "slstm_ar": SLSTMAR, "cslstm": CSLSTM, "nlslstm": NLSLSTM, "pip": PiP, "sgan": SGAN}
+    return {"cv": ConstantVelocity, "granp": GRANP, "slstm": SLSTM, "slstm_ar": SLSTMAR, "cslstm": CSLSTM, "nlslstm": NLSLSTM, "pip": PiP, "sgan": SGAN}
 
 
 def model_class(name: str):
@@ -45,7 +46,7 @@ def model_options(name: str, values: dict):
 def build_model(name: str, options, stats: dict, protocol):
     """A model as the harness builds it: with what it is given from outside (GRANP: its context source)."""
     cls = model_class(name)
-    if getattr(cls, "takes_context_source", False):
+    if cls.takes_context_source:
         from granp.datasets.context import context_source
 
         return cls(options, stats, protocol, context_source(options, protocol))

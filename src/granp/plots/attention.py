@@ -16,7 +16,7 @@ def top_attention(model, batch: dict, k: int = 3) -> list[tuple[int, float]]:
     the last history step, averaged over heads; the target's attention to itself is
     left out.
     """
-    alpha = model.attention(batch)[0, -1].mean(0)  # [V]: node 0 is the target
+    alpha = model.graph_attention(batch)[0, -1].mean(0)  # [V]: node 0 is the target
     weights = alpha[1:].numpy()
     present = batch["nbr_mask"][0].numpy()
     order = [j for j in np.argsort(-weights) if present[j]]
