@@ -109,14 +109,15 @@ def model_config(name: str, seed: int, budget: dict | None = None, configs: str 
 
 def trained_checkpoint(data: str | Path, run: Path, cfg: TrainConfig, data_sha256: str, log=print) -> Path:
     """Train `cfg` into `run` unless a run finished with the same configuration, budget, seed and data is
-    there; an unfinished one with the same settings resumes. A run with other settings is moved aside to
-    `run`.replaced-N (kept, never deleted) and `cfg` trained afresh."""
-    from granp.runs import check_resumable, finished_checkpoint, resume_checkpoint, run_info
+    there (and its checkpoint still fits the model's code); an unfinished one with the same settings
+    resumes. Another run is moved aside to `run`.replaced-N (kept, never deleted) and `cfg` trained afresh."""
+    from granp.runs import check_resumable, finished_checkpoint, load_checkpoint, resume_checkpoint, run_info
     from granp.training.train import train
 
     try:
         ckpt = finished_checkpoint(run, cfg, data_sha256)
         if ckpt is not None:
+            load_checkpoint(ckpt, cfg.model)  # a model whose parameters changed since cannot load it
             log(f"{cfg.model}, seed {cfg.seed}: reusing the finished run in {run}")
             return ckpt
         resume = resume_checkpoint(run) is not None and check_resumable(run, cfg, data_sha256) is not None
@@ -243,16 +244,14 @@ def run_benchmark(data, models: list[str], out, seeds: list[int] = (0,), budget:
         raise GranpError("no seeds")
     if ckpt_dir is not None and len(seeds) > 1:
         raise GranpError("--ckpt-dir holds one checkpoint per model: give one seed")
-    for name in models:
-        if name != "cv":
-            model_class(name)  # fails clearly on an unknown name, before any training
+    classes = {name: model_class(name) for name in models}  # fails clearly on an unknown name, before any training
     budget = full_budget(budget)
     over = read_overrides(overrides)
     unknown = sorted(set(over) - set(models))
     if unknown:
         raise GranpError(f"{overrides}: model '{unknown[0]}' is not benchmarked here ({', '.join(models)})")
     data_sha256 = PreparedData(data).sha256
-    trained = [n for n in models if n != "cv"] if ckpt_dir is None else []
+    trained = [n for n in models if classes[n].needs_training] if ckpt_dir is None else []
     configs_of = {(n, s): model_config(n, s, budget, configs, trainer, over.get(n)) for n in trained for s in seeds}
     if configs_of:
         from granp.training.train import check_hardware
@@ -266,7 +265,7 @@ def run_benchmark(data, models: list[str], out, seeds: list[int] = (0,), budget:
     train_configs = {}
     for name, seed in bar([(n, s) for n in models for s in seeds], "benchmark", "run", progress):
         run_dir, info = None, {}
-        if name == "cv":
+        if not classes[name].needs_training:
             ckpt = None
         elif ckpt_dir is not None:
             ckpt = Path(ckpt_dir) / f"{name}.ckpt"

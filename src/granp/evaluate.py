@@ -81,7 +81,7 @@ def evaluate(model: str, data: str | Path, split: str = "test", ckpt: str | Path
     if extras is not None:
         extra.update(extras.compute())
     # A model without a likelihood (S-GAN) has its figures computed, but tables show none (granp.table).
-    extra["likelihood"] = bool(getattr(net, "has_likelihood", True))
+    extra["likelihood"] = net.has_likelihood
     extra["inference"] = {"batch_size": batch_size, "threads": torch.get_num_threads(), "warmup_batches": 1}
     result = {"model": model, "split": split, "n_samples": len(ds), "horizons_s": HORIZONS_S, **metrics.compute(), **extra}
     if ego_only:

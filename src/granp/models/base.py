@@ -35,6 +35,9 @@ class TrajectoryModel(nn.Module):
     ablations: ClassVar[tuple[str, ...]] = ()
     # The validation figure that selects best.ckpt and drives early stopping: (logged name, "min" | "max").
     monitor: ClassVar[tuple[str, str]] = ("val_nll_nats_m", "min")
+    # False: the prediction's spread is a Gaussian fitted to samples, not the model's own likelihood
+    # (S-GAN): its NLL and coverage are computed but tables show none (granp.table).
+    has_likelihood: ClassVar[bool] = True
     # A line every evaluation records about how the model predicts (its "note"), or None.
     note: ClassVar[str | None] = None
 

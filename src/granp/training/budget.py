@@ -16,11 +16,6 @@ from lightning.pytorch.callbacks import Callback, EarlyStopping
 from granp.config import BENCHMARK_BUDGET, BUDGET_KEYS
 from granp.errors import GranpError
 
-# The validation figure that selects the best checkpoint and drives early stopping, unless the model
-# names its own (a model's `monitor` attribute: (metric, "min" | "max")).
-DEFAULT_MONITOR = ("val_nll_nats_m", "min")
-
-
 # What `granp benchmark` and `granp sweep` set for every run: the budget and the validation interval.
 BUDGET_ARGS = (*BUDGET_KEYS, "val_every_n_samples")
 
@@ -36,10 +31,6 @@ def full_budget(budget: dict | None) -> dict:
     if not any(full[k] for k in ("max_steps", "max_samples", "max_epochs", "max_minutes")):
         raise GranpError("budget: give at least one of max_steps, max_samples, max_epochs, max_minutes")
     return full
-
-
-def monitor_of(model) -> tuple[str, str]:
-    return getattr(model, "monitor", DEFAULT_MONITOR)
 
 
 class SamplesSeen(Callback):
@@ -68,7 +59,7 @@ def budget_callbacks(cfg, model) -> list[Callback]:
     """SamplesSeen, and EarlyStopping on the model's monitored validation figure when `cfg.patience` is set."""
     callbacks: list[Callback] = [SamplesSeen(cfg.batch_size, cfg.max_samples)]
     if cfg.patience is not None:
-        metric, mode = monitor_of(model)
+        metric, mode = model.monitor  # the validation figure that also selects best.ckpt
         callbacks.append(EarlyStopping(monitor=metric, mode=mode, patience=cfg.patience, check_on_train_epoch_end=False))
     return callbacks
 

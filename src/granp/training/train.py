@@ -17,7 +17,7 @@ from granp.datasets.datamodule import PreparedDataModule
 from granp.errors import GranpError
 from granp.runs import (BEST, CHECKPOINTS, LAST, ResumePoints, StepSeeds, TrainingInterrupted, atomic_checkpoint_io,
                         check_new_run, check_resumable, mark_finished, write_run)  # fmt: skip
-from granp.training.budget import budget_callbacks, monitor_of, trainer_budget, used
+from granp.training.budget import budget_callbacks, trainer_budget, used
 from granp.training.init import init_stats, load_init_weights
 from granp.training.lit_model import LitModel
 
@@ -103,7 +103,7 @@ def train(data: str | Path, out: str | Path, cfg: TrainConfig, resume: bool = Fa
         module.model.setup_training(train_split, cfg.seed)
 
     ckpt_dir = out / CHECKPOINTS
-    metric, mode = monitor_of(module.model)
+    metric, mode = module.model.monitor
     callbacks = [
         ModelCheckpoint(dirpath=ckpt_dir, filename=Path(BEST).stem, monitor=metric, mode=mode,
                         enable_version_counter=False),  # fmt: skip
