@@ -163,6 +163,7 @@ TINY_CONFIG = {"batch_size": 48, "options": {"hidden": 16, "heads": 2, "context_
 TINY_MODEL_OPTIONS = {
     "cv": {},
     "granp": TINY_CONFIG["options"],
+    "granp-paper": TINY_CONFIG["options"],
     "slstm": {"encoder_size": 16, "decoder_size": 16, "input_embedding": 8, "dyn_embedding": 8, "social_fc": 8,
               "pretrain_epochs": 0},
     "slstm_ar": {"embedding": 8, "social_embedding": 8, "hidden": 16},

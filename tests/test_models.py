@@ -56,21 +56,56 @@ def _model(data, **kw):
     return model
 
 
-@pytest.mark.parametrize("cv_prior", [True, False])
-def test_granp_shapes_and_untrained_prediction(tiny_prepared, cv_prior):
+@pytest.mark.parametrize("decoding", ["cv_residual", "absolute", "absolute_per_step", "displacement"])
+def test_granp_shapes_and_untrained_prediction(tiny_prepared, decoding):
     torch.manual_seed(0)
     data = PreparedData(tiny_prepared)
-    model = _model(data, cv_prior=cv_prior).eval()
+    model = _model(data, decoding=decoding).eval()
     batch = data.split("test")[np.arange(6)]
     pred = model.predict(batch)
     assert pred.mean.shape == (6, 25, 2) and pred.sigma.shape == (6, 25, 2) and pred.rho.shape == (6, 25)
     assert (pred.sigma > 0).all() and (pred.rho.abs() < 1).all()
     # The decoder's last layer starts at zero: an untrained model predicts its base.
-    base = cv_extrapolation(batch["hist"], 25, 0.2) if cv_prior else model.fut_mean.expand(6, 25, 2)
+    d = model.decoding
+    base = {"cv_residual": cv_extrapolation(batch["hist"], 25, 0.2), "absolute": d.fut_mean.expand(6, 25, 2),
+            "absolute_per_step": d.per_step_mean.expand(6, 25, 2),
+            "displacement": batch["hist"][:, -1:, :2] + torch.cumsum(d.step_mean.expand(6, 25, 2), 1)}[decoding]  # fmt: skip
     torch.testing.assert_close(pred.mean, base)
     samples = model.predict_samples(batch, 3, torch.Generator().manual_seed(0))
     assert len(samples) == 3 and samples[0].mean.shape == (6, 25, 2)
 
+
+
+def test_old_cv_prior_configs_read_as_decoding():
+    from granp.errors import GranpError
+    from granp.models.registry import model_options
+
+    assert model_options("granp", {"cv_prior": True}).decoding == "cv_residual"
+    assert model_options("granp", {"cv_prior": False}).decoding == "absolute"
+    with pytest.raises(GranpError, match="model 'granp': option 'cv_prior' is the old name of 'decoding'"):
+        model_options("granp", {"cv_prior": True, "decoding": "absolute"})
+    with pytest.raises(GranpError, match="model 'granp': option decoding: 'cv' is not one of"):
+        model_options("granp", {"decoding": "cv"})
+
+
+@pytest.mark.parametrize("decoding", ["cv_residual", "absolute"])
+def test_checkpoints_from_before_decoding_load_and_predict_the_same(tiny_prepared, decoding):
+    """The state dict as GRANP kept it with cv_prior (fut_mean, fut_std, residual_scale on the model)."""
+    torch.manual_seed(0)
+    data = PreparedData(tiny_prepared)
+    model = _model(data, decoding=decoding).eval()
+    for p in model.decoder.parameters():
+        torch.nn.init.normal_(p, std=0.3)  # a zero last layer would hide the decoding's scale
+    state = model.state_dict()
+    old = {k: v for k, v in state.items() if not k.startswith("decoding.")}
+    old.update(fut_mean=state["decoding.fut_mean"], fut_std=state["decoding.fut_std"], residual_scale=state["decoding.cv_scale"])
+    torch.manual_seed(1)
+    fresh = _model(data, decoding=decoding).eval()
+    fresh.load_state_dict(old)
+    batch = data.split("test")[np.arange(6)]
+    a, b = model.predict(batch), fresh.predict(batch)
+    torch.testing.assert_close(b.mean, a.mean)
+    torch.testing.assert_close(b.sigma, a.sigma)
 
 def test_loss_decreases_on_a_tiny_batch(tiny_prepared):
     torch.manual_seed(0)

@@ -195,6 +195,7 @@ BAD_OPTIONS = [
     ([], "max_minutes: .nan\n", "option 'max_minutes': expected finite number or null, got nan"),
     ([], "seed: -1\n", "option 'seed': must be in 0 .. 2^32 - 1, got -1"),
     ([], "options: {heads: 3}\n", "model 'granp' with heads=3: embed_dim must be divisible by num_heads"),
+    ([], "options: {decoding: maybe}\n", "model 'granp': option decoding: 'maybe' is not one of"),
     ([], "options: {cv_prior: maybe}\n", "model 'granp': option 'cv_prior': expected bool, got 'maybe'"),
     ([], "lr: [1\n", "not valid YAML"),
 ]

@@ -1,11 +1,9 @@
 """Decoder: [r*, H_T, z] per future step -> a bivariate Gaussian in metres.
 
-The network's outputs are offsets and spreads in units of `scale` around `base`: for
-the paper-faithful variant base/scale are the training futures' mean/std (absolute
-positions); for the constant-velocity prior, base is the constant-velocity
-extrapolation and scale the RMS of its residuals on the training split. The last
-layer starts at zero, so an untrained model predicts `base` with a spread of about
-0.7 `scale`.
+The network's outputs become positions by the model's `decoding` (granp.models.decoding:
+absolute, absolute_per_step, displacement or cv_residual), the spreads in that decoding's
+unit. The last layer starts at zero, so an untrained model predicts the decoding's base
+(e.g. constant velocity for cv_residual) with a spread of about 0.7 units.
 """
 
 from __future__ import annotations
@@ -29,11 +27,12 @@ class GaussianDecoder(nn.Module):
         nn.init.zeros_(self.net[-1].bias)
         self.sigma_floor, self.rho_max = sigma_floor, rho_max
 
-    def forward(self, r, h, z, base, scale) -> BivariateGaussian:
-        """r, h [B, T, hidden], z [hidden] or [B, hidden], base/scale [B or 1, T, 2]."""
+    def forward(self, r, h, z, decoding, hist) -> BivariateGaussian:
+        """r, h [B, T, hidden], z [hidden] or [B, hidden], decoding a granp.models.decoding.Decoding,
+        hist [B, 16, >=2] the targets' histories (what the decoding's base reads)."""
         z = z.expand(h.shape[0], -1) if z.dim() == 1 else z
         out = self.net(torch.cat([r, h, z[:, None].expand(-1, h.shape[1], -1)], dim=-1))
-        mean = base + scale * out[..., :2]
-        sigma = scale * (self.sigma_floor + F.softplus(out[..., 2:4]))
+        mean = decoding.positions(out[..., :2], hist)
+        sigma = decoding.unit * (self.sigma_floor + F.softplus(out[..., 2:4]))
         rho = self.rho_max * torch.tanh(out[..., 4])
         return BivariateGaussian(mean, sigma, rho)

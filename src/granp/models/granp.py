@@ -23,8 +23,8 @@ from granp.distributions import BivariateGaussian
 from granp.errors import GranpError
 from granp.losses.elbo import elbo_loss
 from granp.models.base import TrajectoryModel
-from granp.models.cv import cv_extrapolation, residual_cov
 from granp.models.decoder import GaussianDecoder
+from granp.models.decoding import Decoding, check_decoding
 from granp.models.deterministic_path import DeterministicPath
 from granp.models.embedding import RecurrentGraphEmbedding
 from granp.models.latent_path import LatentPath
@@ -60,7 +60,7 @@ class GranpOptions:
     heads: int = 4  # paper's sensitivity grid: 2, 4, 8
     sigma_floor: float = 0.05  # lower bound of the predicted sigma, in units of the decoder's scale
     z_sigma_min: float = 0.1  # lower bound of sigma of q(z | .)
-    cv_prior: bool = True  # decode around the constant-velocity extrapolation; false = the paper's absolute decoding
+    decoding: str = "cv_residual"  # absolute (the paper) | absolute_per_step | displacement | cv_residual (granp.models.decoding)
     context_size: int = 32  # context pairs per training batch (taken from the same training batch)
     eval_context_size: int = 256  # fixed context set from the training split for validation and evaluation
     z_samples: int = 8  # z samples for the sample-averaged NLL at evaluation
@@ -73,6 +73,24 @@ class GranpOptions:
     scene_targets: int = 16  # scene: targets per scene in a training batch at most
     similar_k: int = 32  # similar: nearest training pairs per target
     similar_bank: int = 8192  # similar: training pairs in the bank (stored in the checkpoint)
+
+    def __post_init__(self):
+        check_decoding(self.decoding)
+
+    @staticmethod
+    def upgrade(values: dict) -> dict:
+        """Options as configs and checkpoints from before `decoding` wrote them: `cv_prior: true` is
+        `decoding: cv_residual`, `cv_prior: false` the paper's `decoding: absolute`."""
+        if "cv_prior" not in values:
+            return values
+        values = dict(values)
+        old = values.pop("cv_prior")
+        if not isinstance(old, bool):
+            raise GranpError(f"option 'cv_prior': expected bool, got {old!r}")
+        if "decoding" in values:
+            raise GranpError("option 'cv_prior' is the old name of 'decoding': give only 'decoding'")
+        values["decoding"] = "cv_residual" if old else "absolute"
+        return values
 
 
 class GRANP(TrajectoryModel):
@@ -89,12 +107,10 @@ class GRANP(TrajectoryModel):
         self.context_source = context_source
         hidden, heads = o.hidden, o.heads
         hist_steps, fut_steps = protocol.hist_steps, protocol.fut_steps
-        self.fut_steps, self.dt, self.cv_prior = fut_steps, 1.0 / protocol.rate_hz, o.cv_prior
+        self.fut_steps, self.dt = fut_steps, 1.0 / protocol.rate_hz
         self.register_history_stats(stats)
-        self.register_buffer("fut_mean", torch.tensor(stats["fut_mean"], dtype=torch.float32))
-        self.register_buffer("fut_std", torch.tensor(stats["fut_std"], dtype=torch.float32))
-        # RMS of the constant-velocity residual per future step and axis (training split).
-        self.register_buffer("residual_scale", torch.ones(fut_steps, 2))
+        self.decoding = Decoding(o.decoding, stats, protocol)
+        self.register_load_state_dict_pre_hook(_upgrade_state)
         self.embedding = RecurrentGraphEmbedding(4, hidden, heads, hist_steps, fut_steps)
         if o.context == "paper":
             self.deterministic = DeterministicPath(hidden, 2, heads)
@@ -133,8 +149,7 @@ class GRANP(TrajectoryModel):
         return self.context_source.loader(split, batch_size, training, seed, num_workers, drop_last, self.ablation)
 
     def setup_training(self, train_split, seed: int) -> None:
-        scale = residual_cov(train_split, seed=seed).diagonal(dim1=-2, dim2=-1).sqrt().clamp_min(1e-3)
-        self.residual_scale.copy_(scale)
+        self.decoding.fit(train_split, seed)
         self.context_source.fit(train_split, seed)
         self._ctx_cache = None
 
@@ -175,7 +190,7 @@ class GRANP(TrajectoryModel):
         if self.eval_context is None:
             raise RuntimeError("GRANP has no context set: call setup_training or load a checkpoint")
         if self._ctx_cache is None or self.training:
-            device = self.residual_scale.device
+            device = self.hist_mean.device
             with torch.no_grad():
                 self._ctx_cache = self.encode_context({k: v.to(device) for k, v in self.eval_context.items()})
         return self._ctx_cache
@@ -200,14 +215,8 @@ class GRANP(TrajectoryModel):
         nbr = (batch["nbr_hist"] - self.hist_mean) / self.hist_std * batch["nbr_mask"][..., None, None]
         return self.embedding(hist, nbr, batch["adj"], return_attention=return_attention)
 
-    def _base_scale(self, batch: dict) -> tuple[torch.Tensor, torch.Tensor]:
-        if self.cv_prior:
-            return cv_extrapolation(batch["hist"], self.fut_steps, self.dt), self.residual_scale[None]
-        return self.fut_mean.expand(1, self.fut_steps, 2), self.fut_std.expand(1, self.fut_steps, 2)
-
     def normalised_future(self, batch: dict) -> torch.Tensor:
-        base, scale = self._base_scale(batch)
-        return (batch["fut"] - base) / scale
+        return self.decoding.normalise(batch["fut"], batch["hist"])
 
     def encode_context(self, context: dict) -> ContextRepresentation:
         h = self.embed(context)
@@ -222,15 +231,12 @@ class GRANP(TrajectoryModel):
             r = self.ablation_value.expand_as(r)
         if self.ablation == "latent":
             z = self.ablation_value
-        base, scale = self._base_scale(batch)
-        return self.decoder(r, h, z, base, scale)
+        return self.decoder(r, h, z, self.decoding, batch["hist"])
 
     # -- scene context ----------------------------------------------------------------------
     def _cv_residual(self, hist: torch.Tensor, fut: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
         """Normalised constant-velocity residuals, zero where unobserved: hist [..., 16, 4], fut [..., 25, 2]."""
-        lead = hist.shape[:-2]
-        base = cv_extrapolation(hist.reshape(-1, *hist.shape[-2:]), self.fut_steps, self.dt).view(*lead, self.fut_steps, 2)
-        return (fut - base) / self.residual_scale * mask[..., None].to(fut.dtype)
+        return self.decoding.cv_residuals(hist, fut) * mask[..., None].to(fut.dtype)
 
     def _encode_windows(self, hist: torch.Tensor, fut: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
         return self.window_encoder((hist - self.hist_mean) / self.hist_std, self._cv_residual(hist, fut, mask), mask)
@@ -338,6 +344,20 @@ class GRANP(TrajectoryModel):
                     total, count = total + r.sum(0), count + len(r)
             self.ablation_value = total / count
         self.ablation = kind
+
+
+def _upgrade_state(module, state_dict, prefix, *_):
+    """Checkpoints from before `decoding` (option cv_prior) kept its statistics on GRANP itself:
+    fut_mean, fut_std and residual_scale (the constant-velocity residual RMS, fitted whatever cv_prior)."""
+    if prefix + "residual_scale" not in state_dict:
+        return
+    scale, d = state_dict.pop(prefix + "residual_scale"), prefix + "decoding."
+    for name in ("fut_mean", "fut_std"):
+        state_dict[d + name] = state_dict.pop(prefix + name)
+    state_dict[d + "cv_scale"] = scale
+    state_dict[d + "spread"] = scale if module.decoding.kind == "cv_residual" else module.decoding.spread.clone()
+    for name in ("step_mean", "step_std", "per_step_mean"):  # decodings those checkpoints could not have
+        state_dict[d + name] = getattr(module.decoding, name).clone()
 
 
 class EqualMixture:

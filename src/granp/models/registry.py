@@ -11,13 +11,14 @@ def _models() -> dict:
     from granp.models.cslstm import CSLSTM
     from granp.models.cv import ConstantVelocity
     from granp.models.granp import GRANP
+    from granp.models.granp_paper import GRANPPaper
     from granp.models.nlslstm import NLSLSTM
     from granp.models.pip import PiP
     from granp.models.sgan import SGAN
     from granp.models.slstm import SLSTM
     from granp.models.slstm_ar import SLSTMAR
 
-    return {"cv": ConstantVelocity, "granp": GRANP, "slstm": SLSTM, "slstm_ar": SLSTMAR, "cslstm": CSLSTM, "nlslstm": NLSLSTM, "pip": PiP, "sgan": SGAN}
+    return {"cv": ConstantVelocity, "granp": GRANP, "granp-paper": GRANPPaper, "slstm": SLSTM, "slstm_ar": SLSTMAR, "cslstm": CSLSTM, "nlslstm": NLSLSTM, "pip": PiP, "sgan": SGAN}
 
 
 def model_class(name: str):
@@ -29,6 +30,10 @@ def model_class(name: str):
 
 def model_options(name: str, values: dict):
     cls = model_class(name).Options
+    try:
+        values = getattr(cls, "upgrade", dict)(values)  # options renamed since older configs and checkpoints
+    except GranpError as exc:
+        raise GranpError(f"model '{name}': {exc}") from None
     known = {f.name for f in fields(cls)}
     unknown = sorted(set(values) - known)
     if unknown:

@@ -1,0 +1,25 @@
+"""granp-paper: GRANP as the paper decodes it, registered as its own model (its own Table I column).
+
+The paper's decoder outputs z-scored absolute future positions ("we use the z-score
+method for normalization"); here each future step has its own mean and scale
+(`decoding: absolute_per_step`, granp.models.decoding), since one z-score pooled over
+all 25 steps asks the network for the 1 s position to a few thousandths of the 5 s
+spread. Context as the paper reads it: random training pairs (`context: paper`).
+`granp` itself decodes around constant velocity (`decoding: cv_residual`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from granp.models.granp import GRANP, GranpOptions
+
+
+@dataclass
+class GranpPaperOptions(GranpOptions):
+    decoding: str = "absolute_per_step"
+    context: str = "paper"
+
+
+class GRANPPaper(GRANP):
+    Options = GranpPaperOptions
