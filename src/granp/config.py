@@ -17,7 +17,7 @@ from pathlib import Path
 import yaml
 
 from granp.errors import GranpError
-from granp.options import check_types
+from granp.options import check_types, require
 
 
 @dataclass
@@ -66,8 +66,7 @@ class TrainConfig:
             ("grad_clip", self.grad_clip >= 0, "0 (off) or positive"),
             ("num_workers", self.num_workers >= 0, "0 or positive"),
         ):
-            if not ok:
-                raise GranpError(f"option '{name}': must be {need}, got {getattr(self, name)!r}")
+            require(self, name, ok, need)
         check_trainer_options(self)
         if not isinstance(self.options, dict):
             raise GranpError(f"option 'options': expected a mapping of the model's options, got {self.options!r}")

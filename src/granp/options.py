@@ -1,4 +1,8 @@
-"""Type checks of option dataclasses (training options, each model's options), one line per bad value."""
+"""Checks of option dataclasses (training options, each model's options), one line per bad value.
+
+An option dataclass calls them in its __post_init__: `check_types` first (so the range
+checks compare numbers), then `at_least`, `positive` and `require` for its own rules.
+Each raises GranpError naming the option, the rule and the value."""
 
 from __future__ import annotations
 
@@ -42,3 +46,21 @@ def check_types(obj) -> None:
             raise GranpError(f"option '{f.name}': expected {kind}, got {getattr(obj, f.name)!r}")
         object.__setattr__(obj, f.name, value)
 
+
+
+def require(obj, name: str, ok: bool, need: str) -> None:
+    """One line naming the option when `ok` is false: option 'NAME': must be NEED, got VALUE."""
+    if not ok:
+        raise GranpError(f"option '{name}': must be {need}, got {getattr(obj, name)!r}")
+
+
+def at_least(obj, minimum: int, *names: str) -> None:
+    """Each named option of `obj` is at least `minimum` (sizes, counts, epochs)."""
+    for name in names:
+        require(obj, name, getattr(obj, name) >= minimum, f"at least {minimum}")
+
+
+def positive(obj, *names: str) -> None:
+    """Each named option of `obj` is above 0 (widths, floors, durations)."""
+    for name in names:
+        require(obj, name, getattr(obj, name) > 0, "positive")

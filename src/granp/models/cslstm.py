@@ -40,6 +40,7 @@ from granp.layers.maneuver_decoder import ManeuverDecoder
 from granp.layers.social_pooling import LANE_WIDTH_M, ConvSocialPooling, social_tensor
 from granp.models.base import TrajectoryModel
 from granp.models.decoding import Decoding, check_decoding
+from granp.options import at_least, check_types, positive
 
 
 @dataclass
@@ -56,6 +57,10 @@ class CSLSTMOptions:
     decoding: str = "cv_residual"  # absolute (the original) | displacement | cv_residual (granp.models.decoding)
 
     def __post_init__(self):
+        check_types(self)
+        at_least(self, 1, "encoder_size", "decoder_size", "input_embedding", "dyn_embedding", "conv1_filters", "conv2_filters")
+        at_least(self, 0, "pretrain_epochs")
+        positive(self, "lane_width_m", "sigma_floor_m")
         check_decoding(self.decoding)
 
 

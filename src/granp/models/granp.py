@@ -29,6 +29,7 @@ from granp.models.deterministic_path import DeterministicPath
 from granp.models.embedding import RecurrentGraphEmbedding
 from granp.models.latent_path import LatentPath
 from granp.models.scene_context import SceneAttention, SceneLatent, WindowEncoder, offset_features
+from granp.options import at_least, check_types, positive, require
 
 ABLATIONS = ("deterministic", "latent", "context")
 
@@ -75,6 +76,12 @@ class GranpOptions:
     similar_bank: int = 8192  # similar: training pairs in the bank (stored in the checkpoint)
 
     def __post_init__(self):
+        check_types(self)
+        at_least(self, 1, "hidden", "heads", "context_size", "eval_context_size", "z_samples", "scene_max_pairs",
+                 "scene_targets", "similar_k", "similar_bank")  # fmt: skip
+        positive(self, "sigma_floor", "z_sigma_min", "scene_window_s", "scene_ref_every_s", "scene_range_m")
+        require(self, "kl_weight", self.kl_weight >= 0, "0 or positive")
+        require(self, "heads", self.hidden % self.heads == 0, f"a divisor of hidden ({self.hidden})")
         check_decoding(self.decoding)
 
     @staticmethod

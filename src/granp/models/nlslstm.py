@@ -31,6 +31,7 @@ from torch import nn
 from granp.layers.social_pooling import LANE_WIDTH_M, LANES, LON_CELLS
 from granp.models.cslstm import GridLSTM
 from granp.models.decoding import check_decoding
+from granp.options import at_least, check_types, positive, require
 
 
 @dataclass
@@ -48,6 +49,12 @@ class NLSLSTMOptions:
     decoding: str = "cv_residual"  # absolute (the original) | displacement | cv_residual (granp.models.decoding)
 
     def __post_init__(self):
+        check_types(self)
+        at_least(self, 1, "encoder_size", "decoder_size", "input_embedding", "dyn_embedding", "local_filters",
+                 "attention_dim", "heads")  # fmt: skip
+        at_least(self, 0, "pretrain_epochs")
+        positive(self, "lane_width_m", "sigma_floor_m")
+        require(self, "heads", self.attention_dim % self.heads == 0, f"a divisor of attention_dim ({self.attention_dim})")
         check_decoding(self.decoding)
 
 
@@ -56,8 +63,6 @@ class NLSLSTM(GridLSTM):
 
     def build_social(self) -> None:
         o = self.options
-        if o.attention_dim % o.heads:
-            raise ValueError(f"attention_dim {o.attention_dim} is not a multiple of heads {o.heads}")
         self.local = nn.Conv2d(o.encoder_size, o.local_filters, 3, padding=1)
         self.cell_pos = nn.Parameter(torch.zeros(LON_CELLS * LANES, o.local_filters))
         nn.init.normal_(self.cell_pos, std=0.1)

@@ -35,6 +35,7 @@ from torch import nn
 from granp.layers.lstm_encoder import apply_valid
 from granp.models.cslstm import GridLSTM
 from granp.models.decoding import check_decoding
+from granp.options import at_least, check_types, positive
 
 
 @dataclass
@@ -50,6 +51,10 @@ class PiPOptions:
     decoding: str = "cv_residual"  # absolute (the original) | displacement | cv_residual (granp.models.decoding)
 
     def __post_init__(self):
+        check_types(self)
+        at_least(self, 1, "input_embedding", "encoder_size", "decoder_size", "dyn_embedding", "conv1_filters", "conv2_filters")
+        at_least(self, 0, "pretrain_epochs")
+        positive(self, "sigma_floor_m")
         check_decoding(self.decoding)
 
 

@@ -38,14 +38,10 @@ def model_options(name: str, values: dict):
     unknown = sorted(set(values) - known)
     if unknown:
         raise GranpError(f"model '{name}' has no option '{unknown[0]}' (known: {', '.join(sorted(known))})")
-    from granp.options import check_types
-
     try:
-        options = cls(**values)
-        check_types(options)
-    except (ValueError, TypeError, GranpError) as exc:  # types, or an option dataclass's own checks
+        return cls(**values)  # an option dataclass checks its own values (granp.options)
+    except GranpError as exc:
         raise GranpError(f"model '{name}': {exc}") from None
-    return options
 
 
 def build_model(name: str, options, stats: dict, protocol):

@@ -65,6 +65,7 @@ from granp.distributions import BivariateGaussian
 from granp.layers.lstm_encoder import TrackEncoder, apply_valid
 from granp.models.base import TrajectoryModel
 from granp.models.decoding import Decoding, check_decoding
+from granp.options import at_least, check_types, positive, require
 
 
 @dataclass
@@ -85,6 +86,13 @@ class SGANOptions:
     decoding: str = "cv_residual"  # displacement (the original) | absolute | cv_residual (granp.models.decoding)
 
     def __post_init__(self):
+        check_types(self)
+        at_least(self, 1, "embedding", "encoder_hidden", "decoder_hidden", "mlp_dim", "bottleneck_dim", "pool_hidden",
+                 "noise_dim", "disc_hidden", "best_k", "eval_samples")  # fmt: skip
+        at_least(self, 0, "sample_seed")
+        require(self, "l2_weight", self.l2_weight >= 0, "0 or positive")
+        positive(self, "var_floor_m2")
+        require(self, "noise_dim", self.noise_dim < self.decoder_hidden, f"smaller than decoder_hidden ({self.decoder_hidden})")
         check_decoding(self.decoding)
 
 
@@ -118,12 +126,11 @@ class FittedGaussian(BivariateGaussian):
 
 class SGAN(TrajectoryModel):
     Options = SGANOptions
+    has_likelihood = False  # its NLL and coverage are a fitted Gaussian's: tables show none, as the paper
 
     def __init__(self, options: SGANOptions, stats: dict, protocol):
         super().__init__()
         o = self.options = options
-        if o.noise_dim >= o.decoder_hidden:
-            raise ValueError("noise_dim must be smaller than decoder_hidden")
         self.fut_steps = protocol.fut_steps
         self.register_buffer("disp_mean", torch.zeros(2))
         self.register_buffer("disp_std", torch.ones(2))

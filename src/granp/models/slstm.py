@@ -25,6 +25,7 @@ from granp.distributions import BivariateGaussian
 from granp.layers.social_pooling import LANE_WIDTH_M, LANES, LON_CELLS
 from granp.models.cslstm import GridLSTM
 from granp.models.decoding import check_decoding
+from granp.options import at_least, check_types, positive
 
 
 @dataclass
@@ -40,6 +41,10 @@ class SLSTMOptions:
     decoding: str = "cv_residual"  # absolute (the original) | displacement | cv_residual (granp.models.decoding)
 
     def __post_init__(self):
+        check_types(self)
+        at_least(self, 1, "encoder_size", "decoder_size", "input_embedding", "dyn_embedding", "social_fc")
+        at_least(self, 0, "pretrain_epochs")
+        positive(self, "lane_width_m", "sigma_floor_m")
         check_decoding(self.decoding)
 
 

@@ -43,6 +43,7 @@ from granp.layers.lstm_encoder import apply_valid
 from granp.layers.social_pooling import LANE_WIDTH_M, LANES, LON_CELLS, lane_grid_index, scatter_grid
 from granp.models.base import TrajectoryModel
 from granp.models.decoding import Decoding, check_decoding
+from granp.options import at_least, check_types, positive
 
 
 @dataclass
@@ -55,6 +56,9 @@ class SLSTMAROptions:
     decoding: str = "cv_residual"  # absolute (the paper's) | displacement | cv_residual (granp.models.decoding)
 
     def __post_init__(self):
+        check_types(self)
+        at_least(self, 1, "embedding", "social_embedding", "hidden")
+        positive(self, "lane_width_m", "sigma_floor_m")
         check_decoding(self.decoding)
 
 
