@@ -11,6 +11,7 @@ from granp.commands import (
     benchmark,
     convert,
     evaluate,
+    export,
     inspect,
     plot,
     prepare,
@@ -38,6 +39,7 @@ COMMANDS = (
     ("report", "write RUN_DIR/report.md: metrics table and figures of a run", report),
     ("plot", "the paper's figures for a checkpoint: uncertainty, attention, calibration", plot),
     ("sweep", "sensitivity analysis: train and evaluate GRANP for every hidden size x heads", sweep),
+    ("export", "write a trained model to one ONNX file that onnxruntime runs", export),
 )
 
 

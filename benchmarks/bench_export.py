@@ -1,0 +1,91 @@
+"""Inference throughput of an exported model: onnxruntime against PyTorch on this CPU.
+
+    python benchmarks/bench_export.py [--ckpt CKPT] [--data PREPARED] [--batches 1,64,512] [--threads 1]
+
+Exports CKPT (default the shipped scene-context checkpoint) with `granp export` into a
+temporary folder, then times the same batches through PyTorch (`model.predict`, no
+gradients) and through onnxruntime (CPU provider), both with --threads intra-op threads.
+Batches: the first test batch of each size from PREPARED (whole scenes with scene
+context, so a batch may hold a few targets fewer), or without --data random batches of
+the file's input shapes (scene context: scenes of 5 targets with 32 windows each).
+Prints per batch size the median time of --repeats calls and target samples per second.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import statistics
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+import onnxruntime
+import torch
+
+from granp.datasets.prepared import PreparedData
+from granp.datasets.protocol import Protocol
+from granp.export import example_batch, export_onnx
+from granp.runs import load_checkpoint
+
+SHIPPED = Path(__file__).resolve().parents[1] / "checkpoints" / "granp_sim.ckpt"
+
+
+def median_s(fn, repeats: int) -> float:
+    for _ in range(3):  # warm-up: allocator, onnxruntime's first-run planning
+        fn()
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t0)
+    return statistics.median(times)
+
+
+def batches(model, protocol, sizes: list[int], data: str | None) -> dict[int, dict]:
+    if data is None:
+        return {b: example_batch(protocol, {"B": b, "N": 8, "S": math.ceil(b / 5), "M": 32}, seed=b) for b in sizes}
+    test = model.prediction_set(PreparedData(data).split("test"))
+    return {b: next(iter(model.make_loader(test, b, training=False))) for b in sizes}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--ckpt", default=str(SHIPPED))
+    ap.add_argument("--data", default=None, help="prepared dataset folder (its test split); default random batches")
+    ap.add_argument("--batches", default="1,64,512")
+    ap.add_argument("--threads", type=int, default=1)
+    ap.add_argument("--repeats", type=int, default=30)
+    args = ap.parse_args()
+    torch.set_num_threads(args.threads)
+    module = load_checkpoint(args.ckpt)
+    model, protocol = module.model, Protocol(**module.hparams.protocol)
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / "model.onnx"
+        t0 = time.perf_counter()
+        info = export_onnx(args.ckpt, path)
+        print(f"export: {time.perf_counter() - t0:.1f} s, {path.stat().st_size / 1e6:.2f} MB, "
+              f"max |onnx - torch| on the check batch {info['max_abs_diff']:.1e}")  # fmt: skip
+        options = onnxruntime.SessionOptions()
+        options.intra_op_num_threads, options.inter_op_num_threads = args.threads, 1
+        session = onnxruntime.InferenceSession(str(path), options, providers=["CPUExecutionProvider"])
+    names = info["inputs"]
+    print(f"{args.ckpt}: {info['model']}, context {getattr(model.options, 'context', '-')}; {args.threads} thread(s); "
+          f"batches from {args.data or 'random inputs'}")  # fmt: skip
+    print(f"{'batch':>6} {'torch ms':>9} {'onnx ms':>8} {'torch /s':>9} {'onnx /s':>8} {'onnx/torch':>10} {'max diff':>9}")
+    for size, batch in batches(model, protocol, [int(b) for b in args.batches.split(",")], args.data).items():
+        feed = {k: batch[k].numpy() for k in names}
+        n = len(batch["hist"])
+        with torch.no_grad():
+            want = model.predict(batch)
+            t_torch = median_s(lambda: model.predict(batch), args.repeats)
+        got = session.run(None, feed)
+        diff = max(float(np.abs(g - w.numpy()).max()) for g, w in zip(got, (want.mean, want.sigma, want.rho)))
+        t_onnx = median_s(lambda: session.run(None, feed), args.repeats)
+        print(f"{n:>6} {t_torch * 1e3:>9.2f} {t_onnx * 1e3:>8.2f} {n / t_torch:>9.0f} {n / t_onnx:>8.0f} "
+              f"{t_torch / t_onnx:>9.2f}x {diff:>9.1e}")  # fmt: skip
+
+
+if __name__ == "__main__":
+    main()

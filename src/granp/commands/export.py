@@ -1,0 +1,25 @@
+"""`granp export`: a trained model as one self-contained ONNX file (onnxruntime runs it)."""
+
+from __future__ import annotations
+
+import argparse
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.description = (
+        "Write a trained model to one ONNX file: weights, normalisation and (GRANP with paper context) the "
+        "checkpoint's encoded context set inside; with scene context the scene's windows are inputs. Inputs, "
+        "outputs, shapes and units: README, 'Export'. The file is checked with onnxruntime against PyTorch "
+        "before it is written (needs the extra granp[export])."
+    )
+    p.add_argument("--ckpt", required=True, help="checkpoint of a trained model (granp, slstm, slstm_ar)")
+    p.add_argument("--out", required=True, help="the ONNX file to write, e.g. model.onnx")
+
+
+def run(args: argparse.Namespace) -> None:
+    from granp.export import export_onnx
+
+    result = export_onnx(args.ckpt, args.out)
+    print(f"wrote {result['out']}: {result['model']}, inputs {', '.join(result['inputs'])}; outputs "
+          f"{', '.join(result['outputs'])}; onnxruntime vs PyTorch on a check batch: max |difference| "
+          f"{result['max_abs_diff']:.1e}")  # fmt: skip

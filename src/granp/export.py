@@ -1,0 +1,188 @@
+"""`granp export`: a trained model as one self-contained ONNX file that onnxruntime runs.
+
+The file holds the weights, the normalisation and, for GRANP with paper context, the
+encoded context set of the checkpoint (baked in as constants). With scene context the
+scene's windows are inputs. Inputs are the tensors of a prepared batch
+(granp.datasets.prepared.SampleSet.batch; scene context: granp.datasets.scenes.SceneSet),
+in the travel frame, metres, m/s, m/s^2, relative to each target's position at t; the
+model reads only some of them, and the file takes exactly those (INPUTS, in that order).
+Outputs: the bivariate Gaussian per future step (OUTPUTS). Every size named below
+(B, N, S, M) is free in the file.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from granp.errors import GranpError
+
+# name: (shape, dtype, meaning); H = history steps (16), F = future steps (25).
+INPUTS = {
+    "hist": (("B", "H", 4), "float32", "target history: lat, lon (m, relative to the target at t), speed (m/s), acc (m/s^2)"),
+    "nbr_hist": (("B", "N", "H", 4), "float32", "neighbour histories, same features and frame; zero where nbr_mask is false"),
+    "nbr_step_mask": (("B", "N", "H"), "bool", "a neighbour has a recorded state at that history step"),
+    "nbr_mask": (("B", "N"), "bool", "the neighbour slot is used"),
+    "nbr_cell": (("B", "N", 2), "int64", "the neighbour's grid cell: longitudinal index, lateral index"),
+    "adj": (("B", "H", "N+1", "N+1"), "float32", "RBF edge weights per history step, node 0 the target"),
+    "scene": (("B",), "int64", "scene context: the target's scene, an index into the S scenes"),
+    "point": (("B", 3), "float32", "scene context: the target's lon (m), lat (m) and 5 Hz step k at t"),
+    "vehicle": (("B",), "int64", "scene context: the target's vehicle id"),
+    "ctx_hist": (("S", "M", "H", 4), "float32", "scene context: each window's history, relative to its own position"),
+    "ctx_fut": (("S", "M", "F", 2), "float32", "scene context: each window's observed future up to t (m), zero elsewhere"),
+    "ctx_fut_mask": (("S", "M", "F"), "bool", "scene context: the window's future step is observed (not after t)"),
+    "ctx_mask": (("S", "M"), "bool", "scene context: the window slot is used"),
+    "ctx_point": (("S", "M", 3), "float32", "scene context: the window's reference lon (m), lat (m), step k"),
+    "ctx_vehicle": (("S", "M"), "int64", "scene context: the window's vehicle id"),
+}
+OUTPUTS = {
+    "mean_m": (("B", "F", 2), "float32", "predicted position (lat, lon) per future step, metres, relative to the target at t"),
+    "sigma_m": (("B", "F", 2), "float32", "standard deviation of lat and lon per future step, metres"),
+    "rho": (("B", "F"), "float32", "correlation of lat and lon per future step"),
+}
+# Example sizes for tracing: all different from each other and from the fixed sizes, so no size is
+# mistaken for another (torch.export would tie equal sizes together).
+_TRACE_SIZES = {"B": 7, "N": 5, "S": 3, "M": 9}
+_CHECK_SIZES = {"B": 11, "N": 8, "S": 4, "M": 13}
+
+
+def example_batch(protocol, sizes: dict, seed: int = 0) -> dict:
+    """Random tensors with every input's shape and type (a check of the file, not real traffic)."""
+    import torch
+
+    g = torch.Generator().manual_seed(seed)
+    fixed = {"H": protocol.hist_steps, "F": protocol.fut_steps, "N+1": sizes["N"] + 1}
+    batch = {}
+    for name, (shape, dtype, _) in INPUTS.items():
+        dims = [d if isinstance(d, int) else fixed.get(d, sizes.get(d)) for d in shape]
+        if dtype == "bool":
+            batch[name] = torch.rand(dims, generator=g) > 0.2
+        elif dtype == "int64":
+            batch[name] = torch.randint(0, 1000, dims, generator=g)
+        else:
+            batch[name] = torch.randn(dims, generator=g)
+    batch["adj"] = batch["adj"].abs().clamp(max=1.0)
+    cells = torch.tensor([protocol.grid_cells_lon, protocol.grid_cells_lat])
+    batch["nbr_cell"] = batch["nbr_cell"] % cells
+    batch["nbr_mask"][:, 0] = True
+    batch["ctx_mask"][:, 0] = True
+    batch["scene"] = torch.arange(sizes["B"]) % sizes["S"]  # every scene has a target
+    return batch
+
+
+class _ReadKeys(dict):
+    """A batch that records which keys the model reads."""
+
+    def __init__(self, *args):
+        super().__init__(*args)
+        self.read: list[str] = []
+
+    def __getitem__(self, key):
+        if key not in self.read:
+            self.read.append(key)
+        return super().__getitem__(key)
+
+
+def _predictor(model, names: list[str]):
+    import torch
+
+    class Predict(torch.nn.Module):  # not put in eval mode again: that would drop GRANP's encoded context
+        def __init__(self):
+            super().__init__()
+            self.model = model
+
+        def forward(self, *xs):
+            pred = self.model.predict(dict(zip(names, xs)))
+            return pred.mean, pred.sigma, pred.rho
+
+    return Predict()
+
+
+def _dynamic_shapes(names: list[str]):
+    from torch.export import Dim
+
+    dims = {"B": Dim("batch"), "N": Dim("neighbours", min=1), "S": Dim("scenes"), "M": Dim("windows")}
+    dims["N+1"] = dims["N"] + 1
+    return tuple({i: dims[d] for i, d in enumerate(INPUTS[n][0]) if d in dims} for n in names)
+
+
+def _check_writable(out: Path) -> None:
+    if out.is_dir():
+        raise GranpError(f"{out}: is a folder; give the ONNX file's path")
+    if not out.parent.is_dir():
+        raise GranpError(f"{out.parent}: no such folder for the ONNX file")
+    probe = out.with_name(f".{out.name}.probe")
+    try:
+        probe.write_bytes(b"")
+        probe.unlink()
+    except OSError as exc:
+        raise GranpError(f"{out}: cannot be written ({exc.strerror or exc})") from None
+
+
+def export_onnx(ckpt: str | Path, out: str | Path, opset: int | None = None) -> dict:
+    """Write `ckpt`'s model to `out` (ONNX, atomically) and check it with onnxruntime against PyTorch on
+    a random batch of other sizes than the traced one; returns what was written and the largest difference."""
+    import torch
+
+    from granp import __version__
+    from granp.atomic import atomic_path
+    from granp.datasets.protocol import Protocol
+    from granp.runs import load_checkpoint
+
+    out = Path(out)
+    _check_writable(out)
+    try:
+        import onnx
+        import onnxruntime
+    except ImportError:
+        raise GranpError("granp export needs onnx, onnxruntime and onnxscript: pip install 'granp[export]'") from None
+    module = load_checkpoint(ckpt)  # in eval mode
+    model, kind = module.model, module.hparams.config["model"]
+    protocol = Protocol(**module.hparams.protocol)
+    trace = example_batch(protocol, _TRACE_SIZES)
+    probe = _ReadKeys(trace)
+    with torch.no_grad():
+        pred = model.predict(probe)  # also encodes and caches a stored context set: the export bakes it in
+    if not all(hasattr(pred, a) for a in ("mean", "sigma", "rho")):
+        raise GranpError(f"{ckpt}: a {kind} model predicts a {type(pred).__name__}; granp export writes models "
+                         "whose prediction is one bivariate Gaussian per step")  # fmt: skip
+    unknown = [k for k in probe.read if k not in INPUTS]
+    if unknown:
+        raise GranpError(f"{ckpt}: a {kind} model reads '{unknown[0]}', which granp export does not provide as an input")
+    names = [n for n in INPUTS if n in probe.read]
+    net = _predictor(model, names)
+    args = tuple(trace[n] for n in names)
+    validate = torch.distributions.Distribution._validate_args
+    torch.distributions.Distribution.set_default_validate_args(False)  # its checks cannot be traced
+    try:
+        with torch.no_grad():
+            program = torch.export.export(net, args, dynamic_shapes=(_dynamic_shapes(names),), strict=True)
+    finally:
+        torch.distributions.Distribution.set_default_validate_args(validate)
+    with torch.no_grad():
+        onnx_program = torch.onnx.export(program, input_names=names, output_names=list(OUTPUTS), opset_version=opset,
+                                         dynamo=True, verbose=False)  # fmt: skip
+    proto = onnx_program.model_proto
+    meta = {"granp_version": __version__, "model": kind, "context": str(getattr(model.options, "context", "")),
+            "protocol": json.dumps(protocol.to_dict()), "inputs": json.dumps({n: INPUTS[n] for n in names}),
+            "outputs": json.dumps(OUTPUTS), "checkpoint": Path(ckpt).name}  # fmt: skip
+    for key, value in meta.items():
+        proto.metadata_props.add(key=key, value=value)
+    with atomic_path(out) as tmp:
+        onnx.save(proto, tmp)
+        diff = max_difference(tmp, net, example_batch(protocol, _CHECK_SIZES, seed=1), names, onnxruntime)
+        if not diff <= 1e-4:
+            raise GranpError(f"{ckpt}: the ONNX model differs from PyTorch by {diff:.2g} on a check batch; nothing written")
+    return {"out": str(out), "model": kind, "inputs": names, "outputs": list(OUTPUTS), "max_abs_diff": diff}
+
+
+def max_difference(path, net, batch: dict, names: list[str], onnxruntime) -> float:
+    """Largest |onnxruntime - PyTorch| over the outputs on `batch`."""
+    import numpy as np
+    import torch
+
+    session = onnxruntime.InferenceSession(str(path), providers=["CPUExecutionProvider"])
+    got = session.run(None, {n: batch[n].numpy() for n in names})
+    with torch.no_grad():
+        want = net(*(batch[n] for n in names))
+    return float(max(np.abs(g - w.numpy()).max() for g, w in zip(got, want)))

@@ -1,0 +1,84 @@
+"""`granp export`: the ONNX file onnxruntime runs gives PyTorch's prediction on real batches (GRANP with paper
+context baked in, GRANP with scene context as inputs, a baseline); bad paths are one line and write nothing."""
+
+from pathlib import Path
+
+import numpy as np
+import onnxruntime
+import pytest
+import torch
+
+from conftest import TINY_MODEL_OPTIONS
+
+from granp.cli import main
+from granp.config import TrainConfig
+from granp.datasets.prepared import PreparedData
+from granp.runs import load_checkpoint
+
+SHIPPED = Path(__file__).resolve().parents[1] / "checkpoints" / "granp_sim.ckpt"  # scene context
+TOLERANCE = 1e-4
+
+pytestmark = pytest.mark.usefixtures("one_thread")
+
+
+def _export(ckpt, out, capsys) -> str:
+    assert main(["export", "--ckpt", str(ckpt), "--out", str(out)]) == 0
+    return capsys.readouterr().out
+
+
+def _onnx_vs_torch(ckpt, path, data, n=300) -> tuple[float, list[str]]:
+    """Largest |onnxruntime - PyTorch| over mean, sigma and rho on the first test batch of `n` targets."""
+    model = load_checkpoint(ckpt).model
+    batch = next(iter(model.make_loader(model.prediction_set(PreparedData(data).split("test")), n, training=False)))
+    session = onnxruntime.InferenceSession(str(path), providers=["CPUExecutionProvider"])
+    names = [i.name for i in session.get_inputs()]
+    got = session.run(None, {k: batch[k].numpy() for k in names})
+    with torch.no_grad():
+        pred = model.predict(batch)
+    assert got[0].shape == (len(batch["hist"]), 25, 2)
+    return max(float(np.abs(g - w.numpy()).max()) for g, w in zip(got, (pred.mean, pred.sigma, pred.rho))), names
+
+
+def test_paper_context_is_baked_in(tiny_run, tmp_path, capsys):
+    ckpt, out = tiny_run["out"] / "checkpoints" / "best.ckpt", tmp_path / "paper.onnx"
+    printed = _export(ckpt, out, capsys)
+    assert "max |difference|" in printed and str(out) in printed
+    diff, names = _onnx_vs_torch(ckpt, out, tiny_run["data"])
+    assert names == ["hist", "nbr_hist", "nbr_mask", "adj"]  # the context set is inside the file, not an input
+    assert diff <= TOLERANCE
+    import onnx
+
+    meta = {p.key: p.value for p in onnx.load(out).metadata_props}
+    assert (meta["model"], meta["context"]) == ("granp", "paper")
+
+
+def test_scene_context_as_inputs(tiny_prepared, tmp_path, capsys):
+    out = tmp_path / "scene.onnx"
+    _export(SHIPPED, out, capsys)
+    diff, names = _onnx_vs_torch(SHIPPED, out, tiny_prepared)
+    assert {"ctx_hist", "ctx_fut", "ctx_fut_mask", "ctx_mask", "scene", "point"} <= set(names)
+    assert diff <= TOLERANCE
+
+
+def test_a_baseline(tiny_prepared, tmp_path, capsys):
+    from granp.training.train import train
+
+    cfg = TrainConfig(model="slstm", options=TINY_MODEL_OPTIONS["slstm"], max_steps=2, batch_size=32)
+    ckpt = train(tiny_prepared, tmp_path / "run", cfg, progress=False)
+    out = tmp_path / "slstm.onnx"
+    _export(ckpt, out, capsys)
+    diff, _ = _onnx_vs_torch(ckpt, out, tiny_prepared)
+    assert diff <= TOLERANCE
+
+
+def test_bad_paths_are_one_line_and_write_nothing(tiny_run, tmp_path, capsys):
+    ckpt = tiny_run["out"] / "checkpoints" / "best.ckpt"
+    for argv, message in (
+        (["--ckpt", str(tmp_path / "none.ckpt"), "--out", str(tmp_path / "m.onnx")], "checkpoint not found"),
+        (["--ckpt", str(ckpt), "--out", str(tmp_path / "no" / "m.onnx")], "no such folder"),
+        (["--ckpt", str(ckpt), "--out", str(tmp_path)], "is a folder"),
+    ):
+        assert main(["export", *argv]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and message in err[0], err
+    assert list(tmp_path.iterdir()) == []
