@@ -14,7 +14,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "on validation; the config files' epochs do not count), or load DIR/NAME.ckpt from --ckpt-dir; evaluate every "
         "run on the test split and on its samples that have an ego, with the same metrics and inference timing; write "
         "OUT/benchmark.json (mean and standard deviation over seeds; schema in docs/benchmark_schema.md), "
-        "OUT/benchmark.md (Table I: RMSE, NLL and 95 %% coverage at 1-5 s, one column per model, best in bold, "
+        "OUT/benchmark.md (Table I: RMSE, NLL and 95 % coverage at 1-5 s, one column per model, best in bold, "
         "inference time per 1000 samples; the ego-subset table; what training used) and OUT/benchmark.png/.svg. "
         "Finished runs are kept and reused while data, seed, budget and configuration are the same, also in a later "
         "session; an interrupted benchmark resumes."

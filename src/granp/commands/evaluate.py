@@ -10,7 +10,7 @@ from granp.cli_args import seed
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.description = (
         "Evaluate a model on a prepared split: RMSE (m), NLL (nats, in metres and in feet) and the share "
-        "of ground truth inside the 95 %% ellipse at 1-5 s, averaged per sample and per agent, and by manoeuvre."
+        "of ground truth inside the 95 % ellipse at 1-5 s, averaged per sample and per agent, and by manoeuvre."
     )
     p.add_argument("--model", required=True, help="cv (constant velocity, no checkpoint) or a trained model's name (granp, ...), with --ckpt")
     p.add_argument("--ckpt", default=None, help="checkpoint of a trained model")
