@@ -111,15 +111,16 @@ def test_predict_shapes(name, data):
 @pytest.mark.parametrize("name", BASELINES)
 def test_loss_decreases_on_a_tiny_batch(name, data):
     torch.manual_seed(0)
-    # S-GAN's watched term is the variety loss alone, which starts at constant velocity's error
-    # with cv_residual: its original decoding shows the learning.
+    # S-GAN's watched term is its variety loss, which starts at constant velocity's error with
+    # cv_residual: its original decoding shows the learning.
     model = _model(name, data, **({"decoding": "displacement"} if name == "sgan" else {})).train()
     batch = data.split("train")[np.arange(32)]
-    opt = torch.optim.Adam(model.parameters(), lr=3e-3)
-    watch = "variety_m2" if name == "sgan" else "loss"  # S-GAN's total includes the adversarial game
+    # S-GAN: its generator's steps alone (the adversarial game is test_sgan's)
+    opt = torch.optim.Adam(model.generator_parameters() if model.adversarial else model.parameters(), lr=3e-3)
+    watch = "variety_m2" if model.adversarial else "loss"
     values = []
     for _ in range(30):
-        out = model.training_loss(batch, epoch=0)
+        out = model.generator_loss(batch) if model.adversarial else model.training_loss(batch, epoch=0)
         opt.zero_grad()
         out["loss"].backward()
         opt.step()
@@ -135,28 +136,6 @@ def test_mse_pretraining_then_nll(name, data):
     first, later = model.training_loss(batch, epoch=1), model.training_loss(batch, epoch=2)
     torch.testing.assert_close(first["loss"].detach(), first["mse_m2"])
     torch.testing.assert_close(later["loss"].detach(), later["nll_nats"] + later["maneuver_ce"])
-
-
-def test_sgan_single_loss_routes_gradients(data):
-    """One loss, one optimiser: D's parameters get only D's gradient, G's only G's."""
-    torch.manual_seed(0)
-    model = _model("sgan", data)
-    batch = data.split("train")[np.arange(16)]
-    t = model.loss_terms(batch)
-    d_params = list(model.discriminator.parameters())
-    g_params = [p for n, p in model.named_parameters() if not n.startswith("discriminator.")]
-
-    def grad(y, ps):
-        gs = torch.autograd.grad(y, ps, retain_graph=True, allow_unused=True)
-        return [torch.zeros_like(p) if g is None else g for g, p in zip(gs, ps)]
-
-    total = t["variety"] + t["g_adv"] + t["d_loss"]
-    for a, b in zip(grad(total, d_params), grad(t["d_loss"], d_params)):
-        torch.testing.assert_close(a, b)
-    for a, b in zip(grad(total, g_params), grad(t["variety"] + t["g_adv"], g_params)):
-        torch.testing.assert_close(a, b)
-    assert all((g == 0).all() for g in grad(t["g_adv"], d_params))
-    assert any((g != 0).any() for g in grad(t["g_adv"], g_params))
 
 
 def test_cslstm_prediction_ignores_manoeuvre_labels(data):

@@ -57,11 +57,14 @@ def test_training_loss_is_finite(name, data):
     model.setup_training(data.split("train"), seed=0)
     model.train()
     batch = _first(model.make_loader(data.split("train"), model.loader_batch_size(16), training=True, seed=0))
-    out = model.training_loss(batch, epoch=0)
-    assert out["loss"].dim() == 0 and math.isfinite(out["loss"].item())
-    out["loss"].backward()
-    grads = [p.grad for p in model.parameters() if p.grad is not None]
-    assert grads and all(torch.isfinite(g).all() for g in grads)
+    # A GAN (granp.training.lit_gan) has one loss per network.
+    for loss in (model.discriminator_loss, model.generator_loss) if model.adversarial else (lambda b: model.training_loss(b, epoch=0),):
+        model.zero_grad()
+        out = loss(batch)
+        assert out["loss"].dim() == 0 and math.isfinite(out["loss"].item())
+        out["loss"].backward()
+        grads = [p.grad for p in model.parameters() if p.grad is not None]
+        assert grads and all(torch.isfinite(g).all() for g in grads)
 
 
 @pytest.mark.parametrize("name", MODELS)

@@ -1,6 +1,7 @@
-# Social GAN (Gupta et al., CVPR 2018): Adam, learning rate 0.001 (generator and
-# discriminator), batch 64, 200 epochs, variety loss with k = 20; the code clips the
-# generator's gradient norm at 1.5 (here: the norm over both networks).
+# Social GAN (Gupta et al., CVPR 2018), trained as its code (scripts/train.py, run_traj.sh):
+# two Adam optimisers at learning rate 0.001, 2 discriminator steps then 1 generator step (one
+# batch each), the generator's gradient norm clipped at 1.5, variety loss with k = 20 (paper),
+# batch 64 (paper), 200 epochs; best checkpoint by validation ADE (granp.training.lit_gan).
 model: sgan
 lr: 0.001
 batch_size: 64
@@ -14,5 +15,8 @@ options:
   bottleneck_dim: 32
   noise_dim: 8
   best_k: 20
+  l2_weight: 1.0
+  d_steps: 2
+  g_steps: 1
   eval_samples: 20
   decoding: cv_residual  # the original: displacement

@@ -33,6 +33,10 @@ class TrajectoryModel(nn.Module):
     has_graph_attention: ClassVar[bool] = False
     # The parts `set_ablation` can knock out (granp evaluate --ablate); empty: none.
     ablations: ClassVar[tuple[str, ...]] = ()
+    # True: trained as a GAN by granp.training.lit_gan.AdversarialLitModel (two optimisers, alternating
+    # steps): `step_kind`, `generator_parameters`, `discriminator`, `discriminator_loss`, `generator_loss`
+    # and `validation_ade` instead of `training_loss` (S-GAN).
+    adversarial: ClassVar[bool] = False
     # The validation figure that selects best.ckpt and drives early stopping: (logged name, "min" | "max").
     monitor: ClassVar[tuple[str, str]] = ("val_nll_nats_m", "min")
     # False: the prediction's spread is a Gaussian fitted to samples, not the model's own likelihood

@@ -9,25 +9,25 @@ MLP (64) to the decoder's initial state, with 8 dimensions of Gaussian noise (on
 per trajectory, the code's "global" mix); the LSTM decoder (hidden 32) feeds its own
 displacements back; the discriminator is an LSTM encoder (hidden 64) over the whole
 trajectory of displacements (history and future; the code's "local" discriminator)
-and an MLP (64) to a real/fake logit. Loss: the adversarial loss and the variety loss
-min_k ||Y - Y_k|| over k = `best_k` = 20 generated futures per target (paper: k = 20),
-with soft labels for the discriminator (0.7-1.2 real, 0-0.3 fake, as the code). Paper:
-Adam, learning rate 1e-3, batch 64 (granp/configs/sgan.yaml); the code clips the
-generator's gradient norm at 1.5.
+and an MLP (64) to a real/fake logit.
 
-One optimiser, one loss (the harness's LitModel builds a single Adam over all
-parameters and calls `training_loss` once per batch). The loss returned is
-    l2_weight * variety(G) + adversarial_G(D frozen, fake) + loss_D(real, fake detached),
-where adversarial_G scores the generated future with the discriminator's parameters
-detached (torch.func.functional_call with detached copies), so its gradient reaches
-the generator only, and loss_D sees the generated future detached, so its gradient
-reaches the discriminator only. The generator's parameters therefore get exactly the
-generator's gradient and the discriminator's exactly the discriminator's; Adam keeps
-its moments per parameter, so one Adam step over both is the same as two Adam
-optimisers with the same learning rate stepping at once: simultaneous rather than the
-code's alternating updates (the discriminator's step sees this batch's generator
-before its update). The harness's gradient clipping acts on the norm over both
-networks together (the code clips the generator's alone).
+Trained as the original (scripts/train.py and run_traj.sh of the code) by
+granp.training.lit_gan.AdversarialLitModel: two Adam optimisers (learning rate 1e-3
+each, granp/configs/sgan.yaml), and each training batch is one step of one network:
+`d_steps` = 2 discriminator steps then `g_steps` = 1 generator step, in turn. A
+discriminator step scores the real future and one generated future (generator not
+updated) with the code's labels: real one draw of U(0.7, 1.2) per batch, fake 0 (the
+code's zeros * U(0, 0.3)). A generator step draws `best_k` = 20 futures per target (the
+paper's k = 20; run_traj.sh uses 10) for the variety loss, the code's: per target the
+smallest over the k futures of the mean over the 25 steps of the squared error of the
+displacements (metres^2), summed over the batch's targets (the code sums over its
+sequences; each of our targets is one), times `l2_weight`; plus the adversarial loss of
+the last of the k futures against one draw of U(0.7, 1.2); its gradient norm is clipped
+at `grad_clip` = 1.5 (the generator's parameters only; the discriminator is not clipped,
+as the code). The best checkpoint is the one with the lowest validation ADE of one
+generated future per target (`val_ade_m`, the code's check_accuracy), which also drives
+early stopping. A budget in optimiser steps counts both networks' steps, one per batch
+(as the code's loop consumes one batch per step).
 
 No closed-form likelihood: `predict` draws K = `eval_samples` = 20 futures per target
 (noise from a generator seeded with `sample_seed` at every call, so a prediction is a
@@ -44,16 +44,19 @@ decoder's outputs become positions by option `decoding` (granp.models.decoding:
 `displacement` is the original's, summed steps z-scored with the training futures' step
 statistics; the default `cv_residual` decodes around constant velocity), its first input
 is the history's last displacement and then its own raw output in every mode; the
-variety loss is the mean squared position error over the 25 future steps, in metres
-(the paper's ||Y - Y_k||; the code sums squared displacement errors); the adversarial
-terms use the first of the k futures; the discriminator's last layer has no ReLU (the
-code's MLP ends in one, which keeps every logit >= 0).
+generator's adversarial term scores the last of the k futures, as the code; the discriminator's last layer has no
+ReLU (the code's MLP ends in one, which keeps every logit >= 0); noise of the evaluation
+and the validation ADE from a generator seeded with `sample_seed` at every call.
+
+Evaluation extras (granp.models.sgan.SGANExtras, keys of the evaluation JSON): min_of_k_ade_m,
+min_of_k_fde_m, min_of_k_rmse_m, rmse_mean_of_k_m, nll_fitted_gaussian_nats_m, sgan_samples_k,
+inference_ms_per_1000_k_samples, inference_ms_per_1000_one_sample. `has_likelihood` is False:
+tables show its NLL and coverage as "-" (granp.table), as the paper's Table I.
 """
 
 from __future__ import annotations
 
 import time
-import warnings
 from dataclasses import dataclass
 
 import numpy as np
@@ -80,6 +83,8 @@ class SGANOptions:
     disc_hidden: int = 64  # code (run_traj.sh): encoder_h_dim_d 64
     best_k: int = 20  # variety loss (paper: k = 20)
     l2_weight: float = 1.0  # code: l2_loss_weight 1
+    d_steps: int = 2  # code: discriminator steps, then ...
+    g_steps: int = 1  # ... generator steps, one batch each
     eval_samples: int = 20  # K for the fitted Gaussian and the min-of-K figures
     sample_seed: int = 0
     var_floor_m2: float = 1e-4
@@ -88,7 +93,7 @@ class SGANOptions:
     def __post_init__(self):
         check_types(self)
         at_least(self, 1, "embedding", "encoder_hidden", "decoder_hidden", "mlp_dim", "bottleneck_dim", "pool_hidden",
-                 "noise_dim", "disc_hidden", "best_k", "eval_samples")  # fmt: skip
+                 "noise_dim", "disc_hidden", "best_k", "eval_samples", "d_steps", "g_steps")  # fmt: skip
         at_least(self, 0, "sample_seed")
         require(self, "l2_weight", self.l2_weight >= 0, "0 or positive")
         positive(self, "var_floor_m2")
@@ -126,7 +131,9 @@ class FittedGaussian(BivariateGaussian):
 
 class SGAN(TrajectoryModel):
     Options = SGANOptions
+    adversarial = True  # trained by granp.training.lit_gan.AdversarialLitModel
     has_likelihood = False  # its NLL and coverage are a fitted Gaussian's: tables show none, as the paper
+    monitor = ("val_ade_m", "min")  # the code keeps the checkpoint of the lowest validation ADE
 
     def __init__(self, options: SGANOptions, stats: dict, protocol):
         super().__init__()
@@ -157,30 +164,41 @@ class SGAN(TrajectoryModel):
         self.disp_std.copy_(d.std(0).clamp_min(1e-3).float())
         self.decoding.fit(train_split, seed)
 
-    def training_loss(self, batch: dict, epoch: int) -> dict:
-        t = self.loss_terms(batch)
-        loss = self.options.l2_weight * t["variety"] + t["g_adv"] + t["d_loss"]
-        return {"loss": loss, "variety_m2": t["variety"].detach(), "g_adv": t["g_adv"].detach(), "d_loss": t["d_loss"].detach()}
+    def step_kind(self, step: int) -> str:
+        """"d" or "g": which network optimiser step `step` (counted over both) trains."""
+        o = self.options
+        return "d" if step % (o.d_steps + o.g_steps) < o.d_steps else "g"
 
-    def loss_terms(self, batch: dict) -> dict:
-        """The variety and adversarial terms of the generator, and the discriminator's loss."""
+    def generator_parameters(self) -> list[nn.Parameter]:
+        return [p for name, p in self.named_parameters() if not name.startswith("discriminator.")]
+
+    def discriminator_loss(self, batch: dict) -> dict:
+        """The discriminator's loss on the real future and one generated future (the generator gets no gradient)."""
+        with torch.no_grad():
+            fake = self._track_disp(batch, self.sample(batch, 1)[0])
+        s_real = self.discriminator(self._track_disp(batch, batch["fut"]))
+        s_fake = self.discriminator(fake)
+        y_real = torch.empty((), device=s_real.device).uniform_(0.7, 1.2).expand_as(s_real)
+        loss = F.binary_cross_entropy_with_logits(s_real, y_real) + F.binary_cross_entropy_with_logits(s_fake, torch.zeros_like(s_fake))
+        return {"loss": loss, "real_logit": s_real.mean().detach(), "fake_logit": s_fake.mean().detach()}
+
+    def generator_loss(self, batch: dict) -> dict:
+        """The generator's loss: l2_weight * variety over best_k futures + adversarial loss of the last one."""
         fut = batch["fut"]
         pos = self.sample(batch, self.options.best_k)  # [k, B, T, 2]
-        variety = ((pos - fut) ** 2).sum(-1).mean(-1).min(0).values.mean()  # best of k, m^2
-        real = self._track_disp(batch, fut)
-        fake = self._track_disp(batch, pos[0])
-        # The generator's adversarial term through a frozen copy of D (gradient to G only) ...
-        frozen = {k: v.detach() for k, v in self.discriminator.named_parameters()}
-        with warnings.catch_warnings():  # cuDNN: the swapped-in LSTM weights are not one contiguous chunk
-            warnings.filterwarnings("ignore", ".*not part of single contiguous chunk.*")
-            s_gen = torch.func.functional_call(self.discriminator, frozen, (fake,))
-        g_adv = F.binary_cross_entropy_with_logits(s_gen, torch.ones_like(s_gen))
-        # ... and D's loss on a detached fake (gradient to D only), with the code's soft labels.
-        s_real, s_fake = self.discriminator(real), self.discriminator(fake.detach())
-        y_real = torch.empty_like(s_real).uniform_(0.7, 1.2)
-        y_fake = torch.empty_like(s_fake).uniform_(0.0, 0.3)
-        d_loss = F.binary_cross_entropy_with_logits(s_real, y_real) + F.binary_cross_entropy_with_logits(s_fake, y_fake)
-        return {"variety": variety, "g_adv": g_adv, "d_loss": d_loss}
+        step_err = torch.diff(pos - fut, dim=-2, prepend=torch.zeros_like(fut[:, :1]).expand(len(pos), -1, -1, -1))
+        variety = (step_err**2).sum(-1).mean(-1).min(0).values.sum()  # m^2, summed over targets
+        s_fake = self.discriminator(self._track_disp(batch, pos[-1]))
+        y = torch.empty((), device=s_fake.device).uniform_(0.7, 1.2).expand_as(s_fake)
+        adversarial = F.binary_cross_entropy_with_logits(s_fake, y)
+        loss = self.options.l2_weight * variety + adversarial
+        return {"loss": loss, "variety_m2": variety.detach(), "adversarial": adversarial.detach()}
+
+    @torch.no_grad()
+    def validation_ade(self, batch: dict) -> torch.Tensor:
+        """Per target [B]: the mean displacement error over the 25 steps of one generated future (metres)."""
+        pos = self.sample(batch, 1, self.generator())[0]
+        return (pos - batch["fut"]).norm(dim=-1).mean(-1)
 
     def generator(self) -> torch.Generator:
         return torch.Generator(device=self.disp_mean.device).manual_seed(self.options.sample_seed)

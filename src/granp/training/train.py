@@ -15,10 +15,12 @@ from lightning.pytorch.loggers import CSVLogger, TensorBoardLogger
 from granp.config import TrainConfig
 from granp.datasets.datamodule import PreparedDataModule
 from granp.errors import GranpError
+from granp.models.registry import model_class
 from granp.runs import (BEST, CHECKPOINTS, LAST, ResumePoints, StepSeeds, TrainingInterrupted, atomic_checkpoint_io,
                         check_new_run, check_resumable, mark_finished, write_run)  # fmt: skip
 from granp.training.budget import budget_callbacks, trainer_budget, used
 from granp.training.init import init_stats, load_init_weights
+from granp.training.lit_gan import AdversarialLitModel
 from granp.training.lit_model import LitModel
 
 
@@ -85,7 +87,8 @@ def train(data: str | Path, out: str | Path, cfg: TrainConfig, resume: bool = Fa
     # A fine-tuned model keeps its checkpoint's normalisation (training/init.py says why).
     stats = init_stats(cfg.init, dm.data.protocol, data) if cfg.init else dm.data.stats
     try:
-        module = LitModel(cfg.to_dict(), stats, dm.data.protocol.to_dict())
+        lit = AdversarialLitModel if model_class(cfg.model).adversarial else LitModel
+        module = lit(cfg.to_dict(), stats, dm.data.protocol.to_dict())
     except (ValueError, AssertionError, TypeError, RuntimeError) as exc:  # options the model's layers cannot take
         default = TrainConfig(model=cfg.model).options
         asked = ", ".join(f"{k}={v}" for k, v in cfg.options.items() if default.get(k) != v) or "its default options"
@@ -118,7 +121,7 @@ def train(data: str | Path, out: str | Path, cfg: TrainConfig, resume: bool = Fa
         logger=make_logger(cfg, out),
         callbacks=callbacks,
         plugins=[atomic_checkpoint_io()],
-        gradient_clip_val=cfg.grad_clip,
+        gradient_clip_val=cfg.grad_clip if module.automatic_optimization else None,  # a GAN clips its generator's itself
         enable_progress_bar=progress,
         enable_model_summary=False,
         num_sanity_val_steps=0,
