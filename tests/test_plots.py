@@ -127,16 +127,18 @@ def test_report_html_is_self_contained(tiny_run, tmp_path):
         assert name in md
     assert page.count("data:image/png;base64,") == md.count("![")
     assert "<table>" in page and 'src="figures' not in page
-    assert _html_cells(page) == _markdown_cells(md)
+    cells = _markdown_cells(md)
+    assert _html_cells(page) == cells
+    assert any(c.startswith("**") for r in cells for c in r)  # the best values: bold in both, with their text
 
 
 def _markdown_cells(md: str) -> list[list[str]]:
     rows = [line.strip("|").split("|") for line in md.splitlines() if line.startswith("|") and "---" not in line]
-    return [[c.strip().replace("**", "") for c in r] for r in rows]
+    return [[c.strip() for c in r] for r in rows]
 
 
 def _html_cells(page: str) -> list[list[str]]:
-    """Text of every table cell, as a browser shows it (tags dropped, entities decoded)."""
+    """Text of every table cell, as a browser shows it (entities decoded), bold text between ** as in Markdown."""
     from html.parser import HTMLParser
 
     class Cells(HTMLParser):
@@ -149,9 +151,13 @@ def _html_cells(page: str) -> list[list[str]]:
                 self.rows.append([])
             elif tag in ("td", "th"):
                 self.cell = ""
+            elif tag == "b" and self.cell is not None:
+                self.cell += "**"
 
         def handle_endtag(self, tag):
-            if tag in ("td", "th"):
+            if tag == "b" and self.cell is not None:
+                self.cell += "**"
+            elif tag in ("td", "th"):
                 self.rows[-1].append(self.cell.strip())
                 self.cell = None
 

@@ -10,6 +10,7 @@ import base64
 import html
 import json
 import os
+import re
 from pathlib import Path
 
 from granp.atomic import atomic_path
@@ -18,9 +19,10 @@ from granp.runs import RUN_INFO
 from granp.table import inference_row, markdown, table_one
 
 
-def _html_cell(text: str) -> str:
-    t = html.escape(text)
-    return f"<b>{t[2:-2]}</b>" if len(t) > 4 and t.startswith("**") and t.endswith("**") else t.replace("**", "")
+def _inline(text: str) -> str:
+    """Markdown's inline marks as HTML: `code` and **bold** (the cells' best values)."""
+    t = re.sub(r"`([^`]*)`", r"<code>\1</code>", html.escape(text))
+    return re.sub(r"\*\*(.+?)\*\*", r"<b>\1</b>", t)
 
 
 def render_markdown(blocks, root: Path) -> str:
@@ -45,10 +47,10 @@ def render_html(blocks, title: str) -> str:
         if b[0] in ("h1", "h2"):
             body.append(f"<{b[0]}>{html.escape(b[1])}</{b[0]}>")
         elif b[0] == "p":
-            body.append(f"<p>{html.escape(b[1]).replace('`', '')}</p>")
+            body.append(f"<p>{_inline(b[1])}</p>")
         elif b[0] == "table":
             head = "".join(f"<th>{html.escape(c)}</th>" for c in b[1])
-            rows = "".join("<tr>" + "".join(f"<td>{_html_cell(c)}</td>" for c in r) + "</tr>" for r in b[2])
+            rows = "".join("<tr>" + "".join(f"<td>{_inline(c)}</td>" for c in r) + "</tr>" for r in b[2])
             body.append(f"<table><tr>{head}</tr>{rows}</table>")
         elif b[0] == "img":
             data = base64.b64encode(Path(b[1]).read_bytes()).decode()
@@ -56,6 +58,8 @@ def render_html(blocks, title: str) -> str:
                         f"<figcaption>{html.escape(b[2])}</figcaption></figure>")  # fmt: skip
     style = ("body{font-family:sans-serif;max-width:1100px;margin:2em auto;padding:0 1em;color:#222}"
              "table{border-collapse:collapse;margin:1em 0}td,th{border:1px solid #bbb;padding:3px 8px;text-align:right}"
+             # as the Markdown tables (granp.table.markdown): the two label columns left, the figures right
+             "td:nth-child(-n+2),th:nth-child(-n+2){text-align:left}code{font-size:90%}"
              "img{max-width:100%}figcaption{font-size:90%;color:#555}")  # fmt: skip
     return f"<!DOCTYPE html><html><head><meta charset='utf-8'><title>{html.escape(title)}</title><style>{style}</style></head><body>{''.join(body)}</body></html>\n"
 
