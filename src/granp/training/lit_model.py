@@ -1,4 +1,9 @@
-"""Any registered model in PyTorch Lightning: its own loss for training, shared metrics for validation."""
+"""Any registered model in PyTorch Lightning: its own loss for training, shared metrics for validation and test.
+
+`trainer.validate` / `trainer.test` log the metrics of granp.metrics (gathered across
+processes, so every process logs the figures of the whole split); `trainer.predict`
+returns per batch the samples' ids and the model's prediction.
+"""
 
 from __future__ import annotations
 
@@ -16,7 +21,9 @@ class LitModel(L.LightningModule):
         self.save_hyperparameters()
         self.config = config
         self.model = build_model(config["model"], model_options(config["model"], config["options"]), stats, Protocol(**protocol))
-        self._val_metrics: TrajectoryMetrics | None = None
+        # Child modules, so they follow the model's device; their states are not saved in checkpoints.
+        self.val_metrics = TrajectoryMetrics(protocol["rate_hz"])
+        self.test_metrics = TrajectoryMetrics(protocol["rate_hz"])
 
     def training_step(self, batch, batch_idx):
         out = self.model.training_loss(batch, self.current_epoch)
@@ -27,22 +34,36 @@ class LitModel(L.LightningModule):
             self.log(f"train_{key}", value, prog_bar=key in ("loss", "kl_nats"), batch_size=n)
         return out["loss"]
 
-    def on_validation_epoch_start(self):
-        self._val_metrics = TrajectoryMetrics(self.hparams.protocol["rate_hz"])
-
     def validation_step(self, batch, batch_idx):
-        self._val_metrics.update(self.model.predict(batch), batch["fut"], batch)
+        self.val_metrics.update(self.model.predict(batch), batch["fut"], batch)
 
     def on_validation_epoch_end(self):
-        if not self._val_metrics.sq_err:
+        self._log_metrics("val", self.val_metrics)
+
+    def test_step(self, batch, batch_idx):
+        self.test_metrics.update(self.model.predict(batch), batch["fut"], batch)
+
+    def on_test_epoch_end(self):
+        self._log_metrics("test", self.test_metrics)
+
+    def predict_step(self, batch, batch_idx):
+        """The batch's sample ids (index in its split, recording, vehicle, frame) and the model's
+        prediction (a BivariateGaussian or mixture over the 5 s future, metres, travel frame)."""
+        ids = {k: batch[k] for k in ("index", "recording", "vehicle", "frame")}
+        return {**ids, "prediction": self.model.predict(batch)}
+
+    def _log_metrics(self, stage: str, metrics: TrajectoryMetrics) -> None:
+        if metrics.update_count == 0:
             return
-        m = self._val_metrics.compute()
-        self.log("val_nll_nats_m", sum(m["nll_nats_m"]) / len(m["nll_nats_m"]), prog_bar=True)
-        self.log("val_rmse_m", sum(m["rmse_m"]) / len(m["rmse_m"]), prog_bar=True)
+        m = metrics.compute()  # every process's samples: the same figures on each process
+        metrics.reset()
+        self.log(f"{stage}_nll_nats_m", sum(m["nll_nats_m"]) / len(m["nll_nats_m"]), prog_bar=True)
+        self.log(f"{stage}_rmse_m", sum(m["rmse_m"]) / len(m["rmse_m"]), prog_bar=True)
         for h, (r, n, c) in enumerate(zip(m["rmse_m"], m["nll_nats_m"], m["coverage95"]), start=1):
-            self.log(f"val_rmse_m_{h}s", r)
-            self.log(f"val_nll_nats_m_{h}s", n)
-            self.log(f"val_coverage95_{h}s", c)
+            self.log(f"{stage}_rmse_m_{h}s", r)
+            self.log(f"{stage}_nll_nats_m_{h}s", n)
+            self.log(f"{stage}_coverage95_{h}s", c)
+        self.log(f"{stage}_n_samples", float(m["n_samples"]))
 
     def configure_optimizers(self):
         return torch.optim.Adam(self.parameters(), lr=self.config["lr"])

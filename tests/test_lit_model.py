@@ -1,0 +1,49 @@
+"""The Lightning module outside `granp train`: trainer.test logs the metrics `granp evaluate` computes,
+trainer.predict returns every test sample's prediction once."""
+
+import lightning as L
+import pytest
+import torch
+
+from granp.datasets.datamodule import PreparedDataModule
+from granp.evaluate import evaluate
+from granp.runs import load_checkpoint
+
+
+def _trainer():
+    return L.Trainer(accelerator="cpu", devices=1, logger=False, enable_progress_bar=False, enable_model_summary=False,
+                     use_distributed_sampler=False)  # fmt: skip
+
+
+def _data(tiny_run, module):
+    dm = PreparedDataModule(tiny_run["data"], batch_size=200)
+    dm.setup()
+    dm.model = module.model
+    return dm
+
+
+def test_trainer_test_logs_the_evaluate_metrics(tiny_run):
+    ckpt = tiny_run["out"] / "checkpoints" / "best.ckpt"
+    module = load_checkpoint(ckpt)
+    logged = _trainer().test(module, _data(tiny_run, module), verbose=False)[0]
+    single = evaluate("granp", tiny_run["data"], split="test", ckpt=ckpt)
+    assert logged["test_n_samples"] == single["n_samples"]
+    for h in range(1, 6):
+        assert logged[f"test_rmse_m_{h}s"] == pytest.approx(single["rmse_m"][h - 1], abs=1e-4)
+        assert logged[f"test_nll_nats_m_{h}s"] == pytest.approx(single["nll_nats_m"][h - 1], abs=1e-4)
+        assert logged[f"test_coverage95_{h}s"] == pytest.approx(single["coverage95"][h - 1], abs=1e-4)
+    assert logged["test_rmse_m"] == pytest.approx(sum(single["rmse_m"]) / 5, abs=1e-4)
+
+
+def test_trainer_predict_returns_each_sample_once_with_the_models_prediction(tiny_run):
+    module = load_checkpoint(tiny_run["out"] / "checkpoints" / "best.ckpt")
+    dm = _data(tiny_run, module)
+    out = _trainer().predict(module, dm)
+    index = torch.cat([b["index"] for b in out])
+    assert sorted(index.tolist()) == list(range(len(dm.splits["test"])))
+    first = out[0]
+    assert first["prediction"].mean.shape == (len(first["index"]), 25, 2)
+    with torch.no_grad():
+        direct = module.model.predict(dm.splits["test"].batch(first["index"].numpy()))
+    torch.testing.assert_close(first["prediction"].mean, direct.mean)
+    torch.testing.assert_close(first["prediction"].sigma, direct.sigma)
