@@ -172,7 +172,7 @@ TINY_MODEL_OPTIONS = {
     "nlslstm": {"encoder_size": 16, "decoder_size": 16, "input_embedding": 8, "dyn_embedding": 8,
                 "local_filters": 8, "attention_dim": 8, "heads": 2, "pretrain_epochs": 0},
     "pip": {"input_embedding": 8, "encoder_size": 16, "decoder_size": 16, "dyn_embedding": 8, "conv1_filters": 8,
-            "conv2_filters": 4, "pretrain_epochs": 0},
+            "conv2_filters": 4, "fuse_enc_size": 4, "pretrain_epochs": 0},
     "sgan": {"embedding": 8, "encoder_hidden": 8, "decoder_hidden": 16, "mlp_dim": 16, "bottleneck_dim": 8,
              "pool_hidden": 16, "noise_dim": 4, "disc_hidden": 8, "best_k": 3, "eval_samples": 5},
 }  # fmt: skip

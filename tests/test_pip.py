@@ -102,3 +102,37 @@ def test_ego_subset_holds_the_samples_with_an_ego(data, tiny_prepared):
         torch.testing.assert_close(b[key], a[key], msg=key)
     r = evaluate("cv", tiny_prepared, "test", ego_only=True)
     assert r["n_samples"] == len(keep) and "ego" in r["subset"]
+
+
+def test_fusion_grid_is_centred_on_the_ego_without_it(model, data):
+    batch = model.prediction_set(data.split("test"))[np.arange(60)]
+    cell, valid = model.fusion_cells(batch)
+    has, slot = batch["ego_mask"], batch["ego_slot"]
+    assert has.any() and (~has).any() or has.all()
+    assert valid[:, 0].all()  # the target is always in its ego's grid
+    rows = torch.arange(len(cell))
+    assert not valid[rows[has], slot[has] + 1].any()  # the ego is the plan, not a fused vehicle
+    # Without an ego the grid is the target's own: the target in the centre cell, its neighbours in their cells.
+    no = ~has
+    assert (cell[no, 0] == torch.tensor([12, 2])).all()
+    torch.testing.assert_close(cell[no, 1:][batch["nbr_mask"][no]], batch["nbr_cell"][no][batch["nbr_mask"][no]])
+    # With one, the target sits where the ego's cell is mirrored (the grid is symmetric about its centre).
+    torch.testing.assert_close(cell[has, 0], torch.tensor([24, 4]) - batch["ego_cell"][has])
+
+
+def test_fusion_reads_the_other_vehicles_and_can_be_switched_off(model, data):
+    batch = model.prediction_set(data.split("test"))[np.arange(40)]
+    _, valid = model.fusion_cells(batch)
+    moved_nbr = valid[:, 1:] & batch["nbr_mask"]
+    take = moved_nbr.any(1)
+    assert take.any()
+    # Moving only the neighbours' histories that are fused, but not their positions at t (so neither grid cell
+    # changes), changes the fused encoding of exactly those samples.
+    shifted = batch["nbr_hist"].clone()
+    shifted[..., :-1, 1] += 5.0 * moved_nbr[..., None]
+    enc = lambda b: model.context(b)[:, -model.options.fuse_enc_size:]
+    diff = (enc({**batch, "nbr_hist": shifted}) - enc(batch)).abs().amax(1)
+    assert (diff[take] > 0).all() and (diff[~take] == 0).all()  # eval mode: samples do not mix
+    off = PiP(PiPOptions(**{**TINY_MODEL_OPTIONS["pip"], "fusion": False}), data.stats, data.protocol)
+    assert not hasattr(off, "fusion") and off.social_dim == model.social_dim - model.options.fuse_enc_size
+    assert off.predict(batch).mean.shape == (40, 25, 2)

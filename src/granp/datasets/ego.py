@@ -16,13 +16,14 @@ import torch
 from granp.datasets.prepared import SampleSet
 
 
-def choose_egos(frames: dict, samples: dict, fut_steps: int) -> tuple[np.ndarray, np.ndarray]:
-    """Per sample: the ego's row at t (-1: none) and its grid cell [lon, lat] (zeros if none)."""
+def choose_egos(frames: dict, samples: dict, fut_steps: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per sample: the ego's row at t (-1: none), its grid cell [lon, lat] (zeros if none) and its
+    slot among the sample's neighbours (-1: none)."""
     n = len(samples["row"])
-    ego_row, ego_cell = np.full(n, -1, np.int64), np.zeros((n, 2), np.int64)
+    ego_row, ego_cell, ego_slot = np.full(n, -1, np.int64), np.zeros((n, 2), np.int64), np.full(n, -1, np.int64)
     ptr, nrow = samples["nbr_ptr"], samples["nbr_row"].astype(np.int64)
     if not len(nrow):
-        return ego_row, ego_cell
+        return ego_row, ego_cell, ego_slot
     owner = np.repeat(np.arange(n), np.diff(ptr))
     trow = samples["row"].astype(np.int64)[owner]
     full = frames["last_row"][nrow] >= nrow + fut_steps
@@ -32,12 +33,13 @@ def choose_egos(frames: dict, samples: dict, fut_steps: int) -> tuple[np.ndarray
     first = order[np.r_[True, owner[order][1:] != owner[order][:-1]]] if len(order) else order
     ego_row[owner[first]] = nrow[first]
     ego_cell[owner[first]] = samples["nbr_cell"][first]
-    return ego_row, ego_cell
+    ego_slot[owner[first]] = first - ptr[owner[first]]
+    return ego_row, ego_cell, ego_slot
 
 
 def ego_subset(split: SampleSet) -> SampleSet:
     """The samples of `split` that have an ego (the subset PiP's figures are comparable on), in order."""
-    ego_row, _ = choose_egos(split.frames, split.s, split.proto.fut_steps)
+    ego_row = choose_egos(split.frames, split.s, split.proto.fut_steps)[0]
     keep = np.flatnonzero(ego_row >= 0)
     s, ptr = split.s, split.s["nbr_ptr"]
     nbr = np.concatenate([np.arange(ptr[i], ptr[i + 1]) for i in keep]) if len(keep) else np.zeros(0, np.int64)
@@ -49,11 +51,12 @@ def ego_subset(split: SampleSet) -> SampleSet:
 
 class EgoSet(SampleSet):
     """A set of samples whose batches also hold `ego_fut` [B, 25, 2] (the ego's recorded future,
-    relative to the target at t), `ego_mask` [B] and `ego_cell` [B, 2] (lon, lat cell in the grid)."""
+    relative to the target at t), `ego_mask` [B], `ego_cell` [B, 2] (lon, lat cell in the grid) and
+    `ego_slot` [B] (the ego's index among the batch's neighbours of the sample; 0 where none)."""
 
     def __init__(self, split: SampleSet):
         super().__init__(split.frames, split.s, split.proto, split.name, split.has_future)
-        self.ego_row, self.ego_cell = choose_egos(split.frames, split.s, split.proto.fut_steps)
+        self.ego_row, self.ego_cell, self.ego_slot = choose_egos(split.frames, split.s, split.proto.fut_steps)
 
     def batch(self, idx: np.ndarray) -> dict[str, torch.Tensor]:
         out = super().batch(idx)
@@ -65,4 +68,5 @@ class EgoSet(SampleSet):
         out["ego_fut"] = torch.from_numpy((ego_fut * has[:, None, None]).astype(np.float32))
         out["ego_mask"] = torch.from_numpy(has)
         out["ego_cell"] = torch.from_numpy(self.ego_cell[idx])
+        out["ego_slot"] = torch.from_numpy(np.maximum(self.ego_slot[idx], 0))
         return out

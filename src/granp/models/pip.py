@@ -7,18 +7,30 @@ module: the neighbours' encodings placed in the 25 x 5 grid (the prepared grid) 
 ego's planned future, encoded by its own temporal convolution and LSTM (64), placed at
 the ego's cell of a second grid; each grid through a 3x3 convolution (64), a 3x3
 max-pool with stride 2 and a 3x1 convolution (16); the two merged side by side and
-max-pooled 2x2 (80 numbers); the manoeuvre-based LSTM decoder (128) of CS-LSTM on the
-concatenation (112), with MSE pre-training then NLL plus the manoeuvre cross-entropies
-(code: 5 + 10 epochs, Adam 1e-3, batch 64, clipping at 10; granp/configs/pip.yaml).
+max-pooled 2x2 (80 numbers), which with the dynamics embedding is the target's encoding
+(112); the target fusion module (the code's `use_fusion`, `TargetFusion`): vehicle
+encodings placed in the ego-centred 25 x 5 grid, a fully convolutional encoder-decoder
+(3x3 convolutions to 2 and 4 x `fuse_enc_size` = 112 channels, each with ReLU, batch
+norm and a 2x2 max-pool, then two stride-2 transposed convolutions back to the grid,
+the first added to the first convolution's output), read at the target's cell
+(112 numbers); the manoeuvre-based LSTM decoder (128) of CS-LSTM on the target's
+encoding and its fused one (224), with MSE pre-training then NLL plus the manoeuvre
+cross-entropies (code: 5 + 10 epochs, Adam 1e-3, batch 64, clipping at 10;
+granp/configs/pip.yaml).
 
 The ego (granp.datasets.ego): the target's nearest grid neighbour whose recorded future
 is fully present; its recorded future is the plan, as the authors do on highD. A sample
 without one gets an empty plan grid (`ego_mask` false).
 
-Not built: the target fusion module (the code's `use_fusion`: a fully convolutional
-network over the ego-centred grid of every target's encoding, which needs all targets of
-a scene predicted together; our samples are one target each). This is the code's
-`--use_fusion false` variant of PiP.
+Target fusion with one target per sample: the code predicts every target around an ego
+together and fills the ego-centred grid with each target's full encoding (its dynamics
+and its own social context). Our samples hold one target and its grid neighbours, so
+the fusion grid holds the vehicles of the sample that lie in the ego's grid: the target
+and its neighbours, the ego left out (it is the plan), each with its dynamics encoding
+(the shared encoder's state through the dynamics embedding: 32 channels; a neighbour's
+own social context would need its neighbours, which the sample does not carry).
+Vehicles of the ego's grid outside the target's are missing. A sample without an ego
+centres that grid on the target. `fusion: false` is the code's `--use_fusion false`.
 
 Our choices: inputs z-scored (histories with the history statistics, the plan with the
 pooled future statistics); the plan's own temporal convolution (the code shares one);
@@ -46,13 +58,16 @@ class PiPOptions:
     dyn_embedding: int = 32  # code: dynamics_encoding_size 32
     conv1_filters: int = 64  # code: soc_conv_depth 64
     conv2_filters: int = 16  # code: soc_conv2_depth 16
+    fusion: bool = True  # code: use_fusion (the target fusion module)
+    fuse_enc_size: int = 112  # code: fuse_enc_size 112
     pretrain_epochs: int = 5  # code: 5 MSE epochs, then 10 NLL epochs
     sigma_floor_m: float = 0.01
     decoding: str = "cv_residual"  # absolute (the original) | displacement | cv_residual (granp.models.decoding)
 
     def __post_init__(self):
         check_types(self)
-        at_least(self, 1, "input_embedding", "encoder_size", "decoder_size", "dyn_embedding", "conv1_filters", "conv2_filters")
+        at_least(self, 1, "input_embedding", "encoder_size", "decoder_size", "dyn_embedding", "conv1_filters", "conv2_filters",
+                 "fuse_enc_size")  # fmt: skip
         at_least(self, 0, "pretrain_epochs")
         positive(self, "sigma_floor_m")
         check_decoding(self.decoding)
@@ -80,11 +95,32 @@ def _grid_stack(enc: int, conv1: int, conv2: int) -> nn.Sequential:
     return nn.Sequential(nn.Conv2d(enc, conv1, 3), act, nn.MaxPool2d(3, stride=2), nn.Conv2d(conv1, conv2, (3, 1)), act)
 
 
+class TargetFusion(nn.Module):
+    """The code's fully convolutional fusion network: grid [B, C, lon, lat] -> [B, fuse, lon, lat]."""
+
+    def __init__(self, channels: int, fuse: int):
+        super().__init__()
+        self.conv1, self.bn1 = nn.Conv2d(channels, 2 * fuse, 3, padding=1), nn.BatchNorm2d(2 * fuse)
+        self.conv2, self.bn2 = nn.Conv2d(2 * fuse, 4 * fuse, 3, padding=1), nn.BatchNorm2d(4 * fuse)
+        self.pool = nn.MaxPool2d(2, stride=2, ceil_mode=True)
+        self.up1, self.back_bn1 = nn.ConvTranspose2d(4 * fuse, 2 * fuse, 3, stride=2, padding=1), nn.BatchNorm2d(2 * fuse)
+        self.up2, self.back_bn2 = nn.ConvTranspose2d(2 * fuse, fuse, 3, stride=2, padding=1), nn.BatchNorm2d(fuse)
+        self.act = nn.ReLU()
+
+    def forward(self, grid: torch.Tensor) -> torch.Tensor:
+        c1 = self.pool(self.bn1(self.act(self.conv1(grid))))
+        c2 = self.pool(self.bn2(self.act(self.conv2(c1))))
+        u1 = self.back_bn1(self.act(self.up1(c2, output_size=c1.shape[-2:])) + c1)
+        return self.back_bn2(self.act(self.up2(u1, output_size=grid.shape[-2:])))
+
+
 class PiP(GridLSTM):
     Options = PiPOptions
 
     def __init__(self, options: PiPOptions, stats: dict, protocol):
         self.cells = (protocol.grid_cells_lon, protocol.grid_cells_lat)
+        self.cell_size = torch.tensor([protocol.cell_length_m, protocol.cell_width_m])
+        self.half = torch.tensor([protocol.half_length_m, protocol.half_width_m])
         super().__init__(options, stats, protocol)
 
     def build_encoder(self):
@@ -99,6 +135,9 @@ class PiP(GridLSTM):
         with torch.no_grad():  # the pooled size for this grid (80 for 25 x 5)
             g = torch.zeros(1, o.encoder_size, *self.cells)
             self.social_dim = self._merge(g, g).shape[1]
+        if o.fusion:
+            self.fusion = TargetFusion(o.dyn_embedding, o.fuse_enc_size)
+            self.social_dim += o.fuse_enc_size
 
     def _merge(self, nbr_grid: torch.Tensor, plan_grid: torch.Tensor) -> torch.Tensor:
         return self.merge_pool(torch.cat([self.nbr_conv(nbr_grid), self.plan_conv(plan_grid)], 3)).flatten(1)
@@ -120,7 +159,33 @@ class PiP(GridLSTM):
         d = self.decoding
         _, h_plan = self.plan_encoder((batch["ego_fut"] - d.fut_mean) / d.fut_std)
         plan_grid = self._grid(h_plan[:, None], batch["ego_cell"][:, None], batch["ego_mask"][:, None])
-        return torch.cat([self.act(self.dyn_emb(h)), self._merge(nbr_grid, plan_grid)], -1)
+        dyn = self.act(self.dyn_emb(h))
+        parts = [dyn, self._merge(nbr_grid, plan_grid)]
+        if self.options.fusion:
+            parts.append(self.fuse(batch, torch.cat([dyn[:, None], self.act(self.dyn_emb(h_nbr))], 1)))
+        return torch.cat(parts, -1)
+
+    def fusion_cells(self, batch: dict) -> tuple[torch.Tensor, torch.Tensor]:
+        """The cells [B, 1 + N, 2] (lon, lat) of the target and its neighbours in the ego-centred grid
+        (target-centred without an ego), and which are in it [B, 1 + N] (the ego itself is not)."""
+        pos = torch.cat([torch.zeros_like(batch["hist"][:, -1:, :2]), batch["nbr_hist"][:, :, -1, :2]], 1)  # lat, lon at t
+        has = batch["ego_mask"]
+        ego = pos[torch.arange(len(pos)), batch["ego_slot"] + 1] * has[:, None].to(pos.dtype)
+        d = (pos - ego[:, None]).flip(-1)  # lon, lat relative to the ego
+        half, size = self.half.to(d), self.cell_size.to(d)
+        n_cells = torch.tensor(self.cells, device=d.device)
+        cell = torch.minimum(torch.floor((d + half) / size).clamp_min(0).long(), n_cells - 1)
+        slot = torch.arange(pos.shape[1], device=d.device)
+        is_ego = (slot[None] == batch["ego_slot"][:, None] + 1) & has[:, None]
+        present = torch.cat([torch.ones_like(has[:, None]), batch["nbr_mask"]], 1)
+        inside = (d.abs() <= half + 1e-3).all(-1)
+        return cell, present & inside & ~is_ego
+
+    def fuse(self, batch: dict, enc: torch.Tensor) -> torch.Tensor:
+        """enc [B, 1 + N, C] of the target and its neighbours -> the fused encoding at the target's cell [B, fuse]."""
+        cell, valid = self.fusion_cells(batch)
+        out = self.fusion(self._grid(enc, cell, valid))
+        return out[torch.arange(len(out)), :, cell[:, 0, 0], cell[:, 0, 1]]
 
     def prediction_set(self, split):
         from granp.datasets.ego import EgoSet
