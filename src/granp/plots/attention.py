@@ -40,11 +40,17 @@ def attention_figure(model, split, index: int, out_stem: Path, title: str) -> li
     present = batch["nbr_mask"][0].numpy()
     for slot in np.flatnonzero(present):
         ax.add_patch(plt.Rectangle(tuple(cells[slot]), 1, 1, fc="#f4d03f", ec="k", label="neighbours" if slot == np.flatnonzero(present)[0] else None))
+    placed: list[tuple[float, float]] = []  # label centres so far: neighbours side by side get stacked labels
     for rank, (slot, w) in enumerate(top, start=1):
         x0, y0 = cells[slot] + 0.5
         ax.annotate("", xy=(tc[0] + 0.5, tc[1] + 0.5), xytext=(x0, y0),
                     arrowprops=dict(arrowstyle="-|>", color="#1f4e9c", lw=1.2 + 2.5 * w, shrinkA=6, shrinkB=8))  # fmt: skip
-        ax.text(x0, y0 - 0.35 if y0 > tc[1] else y0 + 0.55, f"#{rank}: {w:.2f}", ha="center", fontsize=9, color="#1f4e9c",
+        step = -0.45 if y0 > tc[1] else 0.45
+        y = y0 - 0.35 if y0 > tc[1] else y0 + 0.55
+        while any(abs(x0 - px) < 2.0 and abs(y - py) < 0.4 for px, py in placed):  # a label is about 2 cells wide
+            y += step
+        placed.append((x0, y))
+        ax.text(x0, y, f"#{rank}: {w:.2f}", ha="center", fontsize=9, color="#1f4e9c", zorder=5,  # above every arrow
                 bbox=dict(fc="white", ec="none", alpha=0.8, pad=0.5))  # fmt: skip
     ax.set_xlim(0, n_lon)
     ax.set_ylim(n_lat, 0)
