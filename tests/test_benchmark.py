@@ -56,6 +56,9 @@ def test_config_lookup_budget_and_overrides(tiny_configs, monkeypatch, tmp_path)
     over.write_text(yaml.safe_dump({"slstm": {"max_steps": 10}}))
     with pytest.raises(GranpError, match="slstm: option 'max_steps' cannot be overridden"):
         run_benchmark("unused", ["slstm"], tmp_path / "o", overrides=over, log=lambda *_: None)
+    over.write_text(yaml.safe_dump({"slstmm": {"lr": 0.1}}))
+    with pytest.raises(GranpError, match="over.yaml: unknown model 'slstmm'"):
+        run_benchmark("unused", ["slstm"], tmp_path / "o", overrides=over, log=lambda *_: None)
 
 
 def test_benchmark_json_means_and_stds_over_seeds(bench):

@@ -246,10 +246,12 @@ def run_benchmark(data, models: list[str], out, seeds: list[int] = (0,), budget:
         raise GranpError("--ckpt-dir holds one checkpoint per model: give one seed")
     classes = {name: model_class(name) for name in models}  # fails clearly on an unknown name, before any training
     budget = full_budget(budget)
-    over = read_overrides(overrides)
-    unknown = sorted(set(over) - set(models))
-    if unknown:
-        raise GranpError(f"{overrides}: model '{unknown[0]}' is not benchmarked here ({', '.join(models)})")
+    over = read_overrides(overrides)  # entries of models not benchmarked in this call are left unused
+    for name in over:
+        try:
+            model_class(name)
+        except GranpError as exc:
+            raise GranpError(f"{overrides}: {exc}") from None
     data_sha256 = PreparedData(data).sha256
     trained = [n for n in models if classes[n].needs_training] if ckpt_dir is None else []
     configs_of = {(n, s): model_config(n, s, budget, configs, trainer, over.get(n)) for n in trained for s in seeds}
@@ -263,7 +265,8 @@ def run_benchmark(data, models: list[str], out, seeds: list[int] = (0,), budget:
     per_model: dict[str, list] = {n: [] for n in models}
     ego: dict[str, list] = {n: [] for n in models}
     train_configs = {}
-    for name, seed in bar([(n, s) for n in models for s in seeds], "benchmark", "run", progress):
+    # Seed by seed, so that an interrupted benchmark has every model's first seeds before any model's last.
+    for seed, name in bar([(s, n) for s in seeds for n in models], "benchmark", "run", progress):
         run_dir, info = None, {}
         if not classes[name].needs_training:
             ckpt = None
@@ -290,7 +293,7 @@ def run_benchmark(data, models: list[str], out, seeds: list[int] = (0,), budget:
         "budget": None if ckpt_dir is not None else budget,
         "inference": {"threads": INFERENCE_THREADS, "batch_size": INFERENCE_BATCH, "warmup_batches": 1},
         "ckpt_dir": str(Path(ckpt_dir).resolve()) if ckpt_dir is not None else None,
-        "overrides": over,
+        "overrides": {n: v for n, v in over.items() if n in models},
         "train_configs": train_configs,
         "granp_version": granp.__version__,
         "models": [aggregate(n, per_model[n]) for n in models],
