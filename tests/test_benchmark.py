@@ -109,6 +109,12 @@ def test_benchmark_reuses_resumes_and_redoes_only_what_changed(bench, tiny_prepa
     assert "moved it to" in capsys.readouterr().out
     assert (bench / "runs" / "slstm" / "seed0.replaced-1" / "checkpoints" / "best.ckpt").exists()
     assert read_benchmark(bench)["models"][0]["used"]["steps"] == [2, 2]
+    # An unfinished run is resumed only with the same budget, so every run of a benchmark has the one asked.
+    info = json.loads((seed1 / "run.json").read_text())
+    (seed1 / "run.json").write_text(json.dumps({**info, "finished": False}))
+    assert main(argv + BUDGET_ARGS) == 0
+    assert "holds an unfinished run with another budget; moved it to" in capsys.readouterr().out
+    assert read_benchmark(bench)["models"][0]["used"]["steps"] == [3, 3]
 
 
 def test_checkpoints_from_a_folder(bench, tiny_prepared, tmp_path):

@@ -111,7 +111,7 @@ def trained_checkpoint(data: str | Path, run: Path, cfg: TrainConfig, data_sha25
     """Train `cfg` into `run` unless a run finished with the same configuration, budget, seed and data is
     there (and its checkpoint still fits the model's code); an unfinished one with the same settings
     resumes. Another run is moved aside to `run`.replaced-N (kept, never deleted) and `cfg` trained afresh."""
-    from granp.runs import check_resumable, finished_checkpoint, load_checkpoint, resume_checkpoint, run_info
+    from granp.runs import CONFIG_NAME, check_resumable, finished_checkpoint, load_checkpoint, resume_checkpoint, run_info
     from granp.training.train import train
 
     try:
@@ -121,11 +121,14 @@ def trained_checkpoint(data: str | Path, run: Path, cfg: TrainConfig, data_sha25
             log(f"{cfg.model}, seed {cfg.seed}: reusing the finished run in {run}")
             return ckpt
         resume = resume_checkpoint(run) is not None and check_resumable(run, cfg, data_sha256) is not None
+        if resume and TrainConfig.load(run / CONFIG_NAME).budget != cfg.budget:
+            # `granp train --resume` may change the budget; a benchmark's runs all have the same one.
+            raise GranpError(f"{run}: holds an unfinished run with another budget")
     except GranpError as exc:  # other options, budget or data than asked
         aside = next(run.with_name(f"{run.name}.replaced-{i}") for i in range(1, 10**6)
                      if not run.with_name(f"{run.name}.replaced-{i}").exists())  # fmt: skip
         run.rename(aside)
-        log(f"{cfg.model}, seed {cfg.seed}: {exc}; moved it to {aside}")
+        log(f"{cfg.model}, seed {cfg.seed}: {str(exc).split('; ')[0]}; moved it to {aside}")
         resume = False
     if not resume and run_info(run) is not None:
         log(f"{cfg.model}, seed {cfg.seed}: {run} holds an unfinished run without a checkpoint; starting it again")
