@@ -234,7 +234,7 @@ def test_a_failed_start_does_not_stick(tiny_run, tmp_path, capsys):
     bad.write_text("options: {heads: 3}\n")
     argv = ["train", "--data", str(tiny_run["data"]), "--out", str(out), "--max-steps", "2", "--quiet"]
     assert main(argv + ["--config", str(bad)]) == 2
-    _one_line_error(capsys, "heads=3")
+    _one_line_error(capsys, "option 'heads': must be a divisor of hidden (64), got 3")
     assert sorted(p.name for p in out.iterdir()) == ["notes.txt"]
     assert main(argv + ["--resume", "--config", str(tiny_run["cfg"])]) == 2
     _one_line_error(capsys, "no checkpoint to resume from; start the run without --resume")
