@@ -71,6 +71,19 @@ def test_a_baseline(tiny_prepared, tmp_path, capsys):
     assert diff <= TOLERANCE
 
 
+def test_a_mixture_model_is_refused_in_one_line(tiny_prepared, tmp_path, capsys):
+    from granp.training.train import train
+
+    cfg = TrainConfig(model="cslstm", options=TINY_MODEL_OPTIONS["cslstm"], max_steps=1, batch_size=32)
+    ckpt = train(tiny_prepared, tmp_path / "run", cfg, progress=False)
+    out = tmp_path / "cslstm.onnx"
+    capsys.readouterr()  # training's own warnings
+    assert main(["export", "--ckpt", str(ckpt), "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "predicts a GaussianMixture" in err[0], err
+    assert not out.exists()
+
+
 def test_bad_paths_are_one_line_and_write_nothing(tiny_run, tmp_path, capsys):
     ckpt = tiny_run["out"] / "checkpoints" / "best.ckpt"
     for argv, message in (

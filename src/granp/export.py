@@ -22,17 +22,17 @@ INPUTS = {
     "hist": (("B", "H", 4), "float32", "target history: lat, lon (m, relative to the target at t), speed (m/s), acc (m/s^2)"),
     "nbr_hist": (("B", "N", "H", 4), "float32", "neighbour histories, same features and frame; zero where nbr_mask is false"),
     "nbr_step_mask": (("B", "N", "H"), "bool", "a neighbour has a recorded state at that history step"),
-    "nbr_mask": (("B", "N"), "bool", "the neighbour slot is used"),
+    "nbr_mask": (("B", "N"), "bool", "the neighbour slot is used (the used slots come first)"),
     "nbr_cell": (("B", "N", 2), "int64", "the neighbour's grid cell: longitudinal index, lateral index"),
     "adj": (("B", "H", "N+1", "N+1"), "float32", "RBF edge weights per history step, node 0 the target"),
     "scene": (("B",), "int64", "scene context: the target's scene, an index into the S scenes"),
-    "point": (("B", 3), "float32", "scene context: the target's lon (m), lat (m) and 5 Hz step k at t"),
+    "point": (("B", 3), "float32", "scene context: the target's lon, lat (m, absolute in the travel frame) and 5 Hz step k at t"),
     "vehicle": (("B",), "int64", "scene context: the target's vehicle id"),
-    "ctx_hist": (("S", "M", "H", 4), "float32", "scene context: each window's history, relative to its own position"),
-    "ctx_fut": (("S", "M", "F", 2), "float32", "scene context: each window's observed future up to t (m), zero elsewhere"),
+    "ctx_hist": (("S", "M", "H", 4), "float32", "scene context: a window (a vehicle at a reference step before t): its history, relative to its position there"),
+    "ctx_fut": (("S", "M", "F", 2), "float32", "scene context: the window's future after its reference step, same frame, zero where not observed by t"),
     "ctx_fut_mask": (("S", "M", "F"), "bool", "scene context: the window's future step is observed (not after t)"),
-    "ctx_mask": (("S", "M"), "bool", "scene context: the window slot is used"),
-    "ctx_point": (("S", "M", 3), "float32", "scene context: the window's reference lon (m), lat (m), step k"),
+    "ctx_mask": (("S", "M"), "bool", "scene context: the window slot is used (the used slots come first)"),
+    "ctx_point": (("S", "M", 3), "float32", "scene context: the window's lon, lat (m, absolute) and step k at its reference step"),
     "ctx_vehicle": (("S", "M"), "int64", "scene context: the window's vehicle id"),
 }
 OUTPUTS = {
@@ -61,13 +61,24 @@ def example_batch(protocol, sizes: dict, seed: int = 0) -> dict:
             batch[name] = torch.randint(0, 1000, dims, generator=g)
         else:
             batch[name] = torch.randn(dims, generator=g)
-    batch["adj"] = batch["adj"].abs().clamp(max=1.0)
+    # As a prepared batch lays them out: the used slots first, nothing where a slot is empty.
+    batch["nbr_mask"] = _prefix(sizes["B"], sizes["N"], g)
+    batch["ctx_mask"] = _prefix(sizes["S"], sizes["M"], g)
+    batch["nbr_hist"] *= batch["nbr_mask"][..., None, None]
+    node = torch.cat([torch.ones(sizes["B"], 1, dtype=torch.bool), batch["nbr_mask"]], 1)
+    batch["adj"] = batch["adj"].abs().clamp(max=1.0) * (node[:, None, :, None] & node[:, None, None, :])
     cells = torch.tensor([protocol.grid_cells_lon, protocol.grid_cells_lat])
     batch["nbr_cell"] = batch["nbr_cell"] % cells
-    batch["nbr_mask"][:, 0] = True
-    batch["ctx_mask"][:, 0] = True
     batch["scene"] = torch.arange(sizes["B"]) % sizes["S"]  # every scene has a target
     return batch
+
+
+def _prefix(rows: int, slots: int, g):
+    """[rows, slots] masks whose first 1..slots entries are set."""
+    import torch
+
+    used = torch.randint(1, slots + 1, (rows, 1), generator=g)
+    return torch.arange(slots)[None] < used
 
 
 class _ReadKeys(dict):
@@ -157,11 +168,13 @@ def export_onnx(ckpt: str | Path, out: str | Path, opset: int | None = None) -> 
     try:
         with torch.no_grad():
             program = torch.export.export(net, args, dynamic_shapes=(_dynamic_shapes(names),), strict=True)
+            onnx_program = torch.onnx.export(program, input_names=names, output_names=list(OUTPUTS), opset_version=opset,
+                                             dynamo=True, verbose=False)  # fmt: skip
+    except Exception as exc:  # torch.export and the ONNX translation raise many kinds; the first line says what
+        first = next((line for line in str(exc).splitlines() if line.strip()), "")
+        raise GranpError(f"{ckpt}: a {kind} model cannot be exported to ONNX ({type(exc).__name__}: {first[:200]})") from None
     finally:
         torch.distributions.Distribution.set_default_validate_args(validate)
-    with torch.no_grad():
-        onnx_program = torch.onnx.export(program, input_names=names, output_names=list(OUTPUTS), opset_version=opset,
-                                         dynamo=True, verbose=False)  # fmt: skip
     proto = onnx_program.model_proto
     meta = {"granp_version": __version__, "model": kind, "context": str(getattr(model.options, "context", "")),
             "protocol": json.dumps(protocol.to_dict()), "inputs": json.dumps({n: INPUTS[n] for n in names}),
