@@ -3,6 +3,7 @@
 import pytest
 
 from granp.config import TrainConfig
+from granp.datasets.protocol import Protocol
 from granp.errors import GranpError
 from granp.models.registry import _models, model_class, model_options
 
@@ -47,3 +48,13 @@ def test_training_options_refuse_bad_values_naming_the_option():
         TrainConfig(batch_size=0)
     with pytest.raises(GranpError, match=r"^model 'slstm': option 'encoder_size': must be at least 1, got 0$"):
         TrainConfig(model="slstm", options={"encoder_size": 0})
+
+
+def test_the_sample_protocol_refuses_bad_values_naming_the_option():
+    assert Protocol(grid_length_ft=200) == Protocol()  # an int where a float is meant is the same protocol
+    with pytest.raises(GranpError, match=r"^option 'stride': must be at least 1, got 0$"):
+        Protocol(stride=0)
+    with pytest.raises(GranpError, match=r"^option 'hist_steps': must be at least 2, got 1$"):
+        Protocol(hist_steps=1)
+    with pytest.raises(GranpError, match=r"^option 'split_val': must be below 1 - split_train \(0\.7\), so a test split is left, got 0\.3$"):
+        Protocol(split_val=0.3)

@@ -5,6 +5,8 @@ from __future__ import annotations
 import math
 from dataclasses import asdict, dataclass
 
+from granp.options import at_least, check_types, positive, require
+
 FT = 0.3048  # metres per foot
 FORMAT_VERSION = 2  # 2: summary.json lists the size and SHA-256 of every file
 
@@ -33,6 +35,14 @@ class Protocol:
     split_train: float = 0.7
     split_val: float = 0.1
     stride: int = 1  # sample every `stride`-th 5 Hz step
+
+    def __post_init__(self):
+        check_types(self)
+        at_least(self, 1, "rate_hz", "fut_steps", "grid_cells_lon", "grid_cells_lat", "stride")
+        at_least(self, 2, "hist_steps")  # a velocity needs two points
+        positive(self, "grid_length_ft", "grid_width_ft", "lat_window_s", "brake_ratio", "split_train")
+        require(self, "split_val", self.split_val >= 0, "0 or positive")
+        require(self, "split_val", self.split_train + self.split_val < 1, f"below 1 - split_train ({self.split_train}), so a test split is left")
 
     @property
     def half_length_m(self) -> float:
