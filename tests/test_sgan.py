@@ -1,6 +1,8 @@
 """S-GAN trained as the original: alternating discriminator and generator steps with their own
 optimisers, the generator's gradient clipped, best checkpoint by validation ADE."""
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 import torch
@@ -22,16 +24,17 @@ def data(tiny_prepared):
     return PreparedData(tiny_prepared)
 
 
-def _model(data, **kw):
+def _model(data, fit=True, **kw):
     torch.manual_seed(0)
     m = SGAN(SGANOptions(**{**TINY_MODEL_OPTIONS["sgan"], **kw}), data.stats, data.protocol)
-    m.setup_training(data.split("train"), seed=0)
+    if fit:
+        m.setup_training(data.split("train"), seed=0)
     return m
 
 
 def test_schedule_alternates_d_steps_then_g_steps(data):
-    assert [_model(data).step_kind(s) for s in range(7)] == list("ddgddgd")
-    assert [_model(data, d_steps=1, g_steps=2).step_kind(s) for s in range(6)] == list("dggdgg")
+    assert [_model(data, fit=False).step_kind(s) for s in range(7)] == list("ddgddgd")
+    assert [_model(data, fit=False, d_steps=1, g_steps=2).step_kind(s) for s in range(6)] == list("dggdgg")
 
 
 def test_each_loss_reaches_its_own_network(data):
@@ -48,11 +51,12 @@ def test_each_loss_reaches_its_own_network(data):
     out["loss"].backward()
     assert any(p.grad is not None and p.grad.abs().sum() > 0 for p in g_params)
     # The variety loss is the best of k per target, summed over targets: more futures, no larger.
-    torch.manual_seed(1)
-    few = _model(data, best_k=1).generator_loss(batch)["variety_m2"]
-    torch.manual_seed(1)
-    many = _model(data, best_k=12).generator_loss(batch)["variety_m2"]
-    assert many < few
+    variety = {}
+    for k in (1, 12):
+        m.options = replace(m.options, best_k=k)
+        torch.manual_seed(1)
+        variety[k] = m.generator_loss(batch)["variety_m2"]
+    assert variety[12] < variety[1]
 
 
 class StepLog(Callback):
@@ -85,3 +89,27 @@ def test_training_alternates_clips_the_generator_and_keeps_the_best_validation_a
     assert [len(s["state"]) > 0 for s in ckpt["optimizer_states"]] == [True, True]  # generator's, discriminator's
     monitor = next(v for k, v in ckpt["callbacks"].items() if k.startswith("ModelCheckpoint"))
     assert monitor["monitor"] == "val_ade_m" and np.isfinite(float(monitor["best_model_score"]))
+
+
+def test_an_interrupted_run_resumes_exactly(tiny_prepared, tmp_path, monkeypatch):
+    """Both optimisers' states and the D/G turn (from the step count) come back from last.ckpt."""
+
+    class Interrupt(Callback):
+        def on_train_batch_end(self, trainer, *_):
+            if trainer.global_step == 6:
+                raise RuntimeError("interrupted")
+
+    cfg = TrainConfig(model="sgan", batch_size=32, max_epochs=None, max_steps=10, val_every_n_samples=96,
+                      checkpoint_every_n_steps=4, options=TINY_MODEL_OPTIONS["sgan"])  # fmt: skip
+    train_module.train(tiny_prepared, tmp_path / "full", cfg, progress=False)
+    make = train_module.make_trainer
+    monkeypatch.setattr(train_module, "make_trainer", lambda c, **kw: make(c, **{**kw, "callbacks": [*kw["callbacks"], Interrupt()]}))
+    with pytest.raises(RuntimeError, match="interrupted"):
+        train_module.train(tiny_prepared, tmp_path / "part", cfg, progress=False)
+    monkeypatch.setattr(train_module, "make_trainer", make)
+    assert read_checkpoint(tmp_path / "part" / "checkpoints" / "last.ckpt")["global_step"] == 4
+    train_module.train(tiny_prepared, tmp_path / "part", cfg, resume=True, progress=False)
+    a, b = (read_checkpoint(tmp_path / run / "checkpoints" / "last.ckpt") for run in ("full", "part"))
+    assert a["global_step"] == b["global_step"] == 10
+    for key, value in a["state_dict"].items():
+        torch.testing.assert_close(b["state_dict"][key], value, rtol=0, atol=0, msg=key)
