@@ -28,25 +28,33 @@ class GATLayer(nn.Module):
         for p in (self.weight, self.a_src, self.a_dst):
             nn.init.xavier_uniform_(p)
 
-    def forward(self, h: torch.Tensor, adj: torch.Tensor, first_only: bool = False):
+    def forward(self, h: torch.Tensor, adj: torch.Tensor, first_only: bool = False, bias: torch.Tensor | None = None):
         """h [G, V, in], adj [G, V, V] -> (h' [G, V', out] before activation, alpha [G, heads, V', V]).
 
-        With `first_only`, only node 0 (the target) is updated: V' = 1.
+        With `first_only`, only node 0 (the target) is updated: V' = 1. `bias`: edge_bias(adj),
+        when the caller shares it between layers.
         """
+        bias = edge_bias(adj) if bias is None else bias
         u_dst = torch.einsum("kdf,kd->fk", self.weight, self.a_dst)  # a_dst^T W^k as a projection of h
         u_src = torch.einsum("kdf,kd->fk", self.weight, self.a_src)
-        hq, aq = (h[:, :1], adj[:, :1]) if first_only else (h, adj)
+        hq, bq = (h[:, :1], bias[:, :1]) if first_only else (h, bias)
         e = (hq @ u_dst).transpose(1, 2)[..., :, None] + (h @ u_src).transpose(1, 2)[..., None, :]  # [G, K, V', V]
-        e = F.leaky_relu(e, self.negative_slope)
-        edge = aq[:, None] > 0
-        logits = torch.where(edge, e + torch.log(aq.clamp_min(1e-30))[:, None], torch.full_like(e, -1e9))
+        logits = F.leaky_relu(e, self.negative_slope) + bq[:, None]
         # A node with no edge at all (absent at this step) receives no message.
-        alpha = torch.softmax(logits, dim=-1) * edge.any(-1, keepdim=True)
-        mixed = alpha @ h[:, None]  # [G, K, V', in]
-        g, k, v, f = mixed.shape
-        w = self.weight.permute(0, 2, 1).reshape(k * f, self.out_dim) / k
-        out = mixed.permute(0, 2, 1, 3).reshape(g * v, k * f) @ w
+        alpha = torch.softmax(logits, dim=-1) * (bq > NO_EDGE).any(-1, keepdim=True)[:, None]
+        g, k, v, n = alpha.shape
+        mixed = (alpha.reshape(g, k * v, n) @ h).view(g, k, v, self.in_dim)  # one bmm, h not copied per head
+        w = self.weight.permute(0, 2, 1).reshape(k * self.in_dim, self.out_dim) / k
+        out = mixed.transpose(1, 2).reshape(g * v, k * self.in_dim) @ w
         return out.view(g, v, self.out_dim), alpha
+
+
+NO_EDGE = -1e9  # the logit bias of a missing edge: exp underflows to exactly 0 beside any real edge
+
+
+def edge_bias(adj: torch.Tensor) -> torch.Tensor:
+    """log A_ij where A_ij > 0, NO_EDGE elsewhere (the attention's additive bias)."""
+    return torch.log(adj).clamp_min(NO_EDGE)
 
 
 class GraphEncoder(nn.Module):
@@ -61,6 +69,7 @@ class GraphEncoder(nn.Module):
 
     def forward(self, h: torch.Tensor, adj: torch.Tensor):
         """h [G, V, in], adj [G, V, V] -> (target features [G, hidden], [alpha of each layer])."""
-        h1, a1 = self.layers[0](h, adj)
-        h2, a2 = self.layers[1](torch.relu(h1), adj, first_only=True)
+        bias = edge_bias(adj)
+        h1, a1 = self.layers[0](h, adj, bias=bias)
+        h2, a2 = self.layers[1](torch.relu(h1), adj, first_only=True, bias=bias)
         return torch.relu(h2[:, 0]), [a1, a2]

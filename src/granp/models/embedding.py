@@ -8,6 +8,11 @@ from torch import nn
 from granp.layers.gat import GraphEncoder
 
 
+# Groups of targets by neighbour count in one GAT pass: attention costs V^2 per graph, and one dense
+# scene's target would otherwise pad every graph of the batch to its size.
+GAT_GROUPS = 4
+
+
 class RecurrentGraphEmbedding(nn.Module):
     """hist [B, 16, 4], nbr_hist [B, N, 16, 4], adj [B, 16, V, V] (normalised) -> H [B, 25, hidden].
 
@@ -22,15 +27,30 @@ class RecurrentGraphEmbedding(nn.Module):
         self.lstm = nn.LSTM(hidden + in_dim, hidden, batch_first=True)
         self.time_mlp = nn.Sequential(nn.Linear(hist_steps, fut_steps), nn.ReLU(), nn.Linear(fut_steps, fut_steps))
 
-    def forward(self, hist, nbr_hist, adj, return_attention: bool = False):
+    def forward(self, hist, nbr_hist, adj, return_attention: bool = False, counts: torch.Tensor | None = None):
+        """`counts` [B]: each target's number of neighbours (its real ones are the first): the GAT then runs
+        on groups of targets with similar counts, each padded to its own largest, not the batch's."""
         b, t, f = hist.shape
         nodes = torch.cat([hist[:, None], nbr_hist], dim=1)  # [B, V, T, F]
-        v = nodes.shape[1]
-        x = nodes.permute(0, 2, 1, 3).reshape(b * t, v, f)
-        target, attention = self.gat(x, adj.reshape(b * t, v, v))
-        target = target.view(b, t, -1)
+        # Grouping by data-dependent counts is an eager-mode saving; a traced graph (granp export) pads the batch.
+        if counts is None or return_attention or torch.compiler.is_compiling():
+            target, attention = self._gat(nodes, adj)
+        else:
+            target = hist.new_empty(b, t, self.gat.layers[-1].out_dim)
+            order = torch.argsort(counts)
+            for group in order.tensor_split(GAT_GROUPS):
+                if len(group):
+                    v = int(counts[group].max()) + 1
+                    target[group] = self._gat(nodes[group, :v], adj[group, :, :v, :v])[0]
         seq, _ = self.lstm(torch.cat([target, hist], dim=-1))  # [B, T, hidden]
         out = self.time_mlp(seq.transpose(1, 2)).transpose(1, 2)  # [B, T_future, hidden]
         if return_attention:
-            return out, [a.view(b, t, *a.shape[1:]) for a in attention]
+            return out, attention
         return out
+
+    def _gat(self, nodes: torch.Tensor, adj: torch.Tensor):
+        """nodes [B, V, T, F], adj [B, T, V, V] -> target features [B, T, hidden], attention per layer [B, T, ...]."""
+        b, v, t, f = nodes.shape
+        x = nodes.permute(0, 2, 1, 3).reshape(b * t, v, f)
+        target, attention = self.gat(x, adj.reshape(b * t, v, v))
+        return target.view(b, t, -1), [a.view(b, t, *a.shape[1:]) for a in attention]

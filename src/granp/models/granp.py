@@ -48,8 +48,8 @@ class ContextRepresentation:
 class SceneRepresentation:
     """The encoded windows of a batch's scenes, reused for every target of a scene."""
 
-    e: torch.Tensor  # [S, M, hidden]
-    valid: torch.Tensor  # [S, M]
+    e: torch.Tensor  # [n, hidden]: the real windows, packed in the order of valid.nonzero()
+    valid: torch.Tensor  # [S, M]: which window slots of each scene are real
     point: torch.Tensor  # [S, M, 3] lon, lat, k of each window's reference point
     vehicle: torch.Tensor  # [S, M]
     prior: torch.distributions.Normal  # q(z | C) per scene: [S, hidden]
@@ -220,7 +220,7 @@ class GRANP(TrajectoryModel):
     def embed(self, batch: dict, return_attention: bool = False):
         hist = (batch["hist"] - self.hist_mean) / self.hist_std
         nbr = (batch["nbr_hist"] - self.hist_mean) / self.hist_std * batch["nbr_mask"][..., None, None]
-        return self.embedding(hist, nbr, batch["adj"], return_attention=return_attention)
+        return self.embedding(hist, nbr, batch["adj"], return_attention=return_attention, counts=batch["nbr_mask"].sum(1))
 
     def normalised_future(self, batch: dict) -> torch.Tensor:
         return self.decoding.normalise(batch["fut"], batch["hist"])
@@ -249,17 +249,11 @@ class GRANP(TrajectoryModel):
         return self.window_encoder((hist - self.hist_mean) / self.hist_std, self._cv_residual(hist, fut, mask), mask)
 
     def encode_scene(self, batch: dict) -> SceneRepresentation:
-        e = self._encode_windows(batch["ctx_hist"], batch["ctx_fut"], batch["ctx_fut_mask"])
+        """Only the real windows are encoded (packed): a batch's scenes are padded to its largest."""
         valid = batch["ctx_mask"]
-        return SceneRepresentation(e, valid, batch["ctx_point"], batch["ctx_vehicle"], self.scene_latent([(e, valid)]))
-
-    @staticmethod
-    def _by_scene(batch: dict, x: torch.Tensor) -> torch.Tensor:
-        """Per-target values [B, ...] laid out per scene [S, B_max, ...] (zeros where a scene has fewer targets)."""
-        s, b = len(batch["scene_key"]), int(batch["scene_slot"].max()) + 1
-        out = x.new_zeros((s, b, *x.shape[1:]))
-        out[batch["scene"], batch["scene_slot"]] = x
-        return out
+        e = self._encode_windows(batch["ctx_hist"][valid], batch["ctx_fut"][valid], batch["ctx_fut_mask"][valid])
+        prior = self.scene_latent([(e, valid.nonzero()[:, 0])], len(valid))
+        return SceneRepresentation(e, valid, batch["ctx_point"], batch["ctx_vehicle"], prior)
 
     def scene_r(self, batch: dict, h: torch.Tensor, rep: SceneRepresentation) -> torch.Tensor:
         """r* [B, T, hidden]: each target attends over its scene's windows, placed relative to it."""
@@ -269,7 +263,7 @@ class GRANP(TrajectoryModel):
         same = rep.vehicle[scene] == batch["vehicle"][:, None]
         valid = rep.valid[scene] & (d[..., 0].abs() <= o.scene_range_m)
         feats = offset_features(d, same, o.scene_range_m, o.scene_window_s)
-        r = self.scene_attention(h.mean(1), rep.e, scene, feats, valid)
+        r = self.scene_attention(h.mean(1), rep.e, rep.valid, scene, feats, valid)
         return r[:, None].expand(-1, self.fut_steps, -1)
 
     def scene_training_forward(self, batch: dict):
@@ -277,9 +271,8 @@ class GRANP(TrajectoryModel):
         rep = self.encode_scene(batch)
         h = self.embed(batch)
         full = torch.ones(batch["fut"].shape[:2], dtype=torch.bool, device=h.device)
-        targets = self._by_scene(batch, self._encode_windows(batch["hist"], batch["fut"], full))
-        present = self._by_scene(batch, torch.ones(len(h), dtype=torch.bool, device=h.device))
-        posterior = self.scene_latent([(rep.e, rep.valid), (targets, present)])
+        targets = self._encode_windows(batch["hist"], batch["fut"], full)
+        posterior = self.scene_latent([(rep.e, rep.valid.nonzero()[:, 0]), (targets, batch["scene"])], len(rep.valid))
         z = posterior.rsample()[batch["scene"]]
         return self.decode_r(batch, h, self.scene_r(batch, h, rep), z), posterior, rep.prior
 

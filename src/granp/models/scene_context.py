@@ -61,15 +61,14 @@ class WindowEncoder(nn.Module):
         )  # fmt: skip
 
     def forward(self, hist: torch.Tensor, residual: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
-        lead = hist.shape[:-2]
-        x = torch.cat([hist.reshape(*lead, -1), residual.reshape(*lead, -1), mask.reshape(*lead, -1).to(hist.dtype)], -1)
+        x = torch.cat([hist.flatten(-2), residual.flatten(-2), mask.to(hist.dtype)], -1)
         return self.net(x)
 
 
 class SceneAttention(nn.Module):
-    """Targets [B, hidden] attend over their scene's windows [S, M, hidden], placed by offset features [B, M, F].
+    """Targets [B, hidden] attend over their scene's windows, placed by offset features [B, M, F].
 
-    Keys and values are projected once per scene and gathered per target. A null slot
+    Keys and values are projected once per real window and gathered per target. A null slot
     (logit 0, value 0) lets a target take nothing from its context, and keeps the
     attention defined for a scene without windows.
     """
@@ -82,10 +81,14 @@ class SceneAttention(nn.Module):
         self.v_offset = nn.Linear(heads * N_OFFSET_FEATURES, hidden, bias=False)
         self.out = nn.Linear(hidden, hidden)
 
-    def forward(self, h: torch.Tensor, e: torch.Tensor, scene: torch.Tensor, feats: torch.Tensor, valid: torch.Tensor) -> torch.Tensor:
-        b, m, hd = len(h), e.shape[1], self.heads
+    def forward(self, h: torch.Tensor, e: torch.Tensor, windows: torch.Tensor, scene: torch.Tensor, feats: torch.Tensor,
+                valid: torch.Tensor) -> torch.Tensor:  # fmt: skip
+        """e [n, hidden] the real windows (packed) of windows [S, M]; valid [B, M] the pairs a target may use."""
+        b, m, hd = len(h), windows.shape[1], self.heads
         q = self.q(h).view(b, hd, 1, self.dh)
-        k, v = self.kv(e)[scene].view(b, m, 2, hd, self.dh).permute(2, 0, 3, 1, 4)  # 2 x [B, H, M, dh]
+        kv = e.new_zeros(*windows.shape, 2 * hd * self.dh)
+        kv[windows] = self.kv(e)
+        k, v = kv[scene].view(b, m, 2, hd, self.dh).permute(2, 0, 3, 1, 4)  # 2 x [B, H, M, dh]
         logits = (q @ k.transpose(-1, -2)).squeeze(2) / math.sqrt(self.dh)  # [B, H, M]
         w = self.q_offset(h).view(b, hd, -1)
         logits = logits + w @ feats.transpose(1, 2)
@@ -106,13 +109,13 @@ class SceneLatent(nn.Module):
         self.head = nn.Sequential(nn.Linear(hidden, hidden), nn.ReLU(), nn.Linear(hidden, 2 * hidden))
         self.sigma_min = sigma_min
 
-    def forward(self, sets: list[tuple[torch.Tensor, torch.Tensor]]) -> torch.distributions.Normal:
-        """sets: (encoded [S, M, hidden], valid [S, M]) pooled together per scene."""
+    def forward(self, sets: list[tuple[torch.Tensor, torch.Tensor]], scenes: int) -> torch.distributions.Normal:
+        """sets: (encoded [n, hidden], scene of each [n]) pooled together per scene, of `scenes`."""
         total = count = 0
-        for e, valid in sets:
-            w = valid.to(e.dtype)[..., None]
-            total = total + (self.encoder(e) * w).sum(1)
-            count = count + w.sum(1)
+        for e, owner in sets:
+            x = self.encoder(e)
+            total = total + x.new_zeros(scenes, x.shape[-1]).index_add_(0, owner, x)
+            count = count + x.new_zeros(scenes, 1).index_add_(0, owner, x.new_ones(x.shape[0], 1))  # bincount, traceable
         pooled = total / count.clamp_min(1.0)  # an empty scene pools to zero: the "no context" prior
         mu, raw = self.head(pooled).chunk(2, dim=-1)
         return torch.distributions.Normal(mu, self.sigma_min + (1 - self.sigma_min) * torch.sigmoid(raw))
