@@ -175,5 +175,5 @@ def test_markdown_marks_best_dashes_what_a_model_lacks_and_never_invents_figures
     assert "| Inference (ms per 1000 samples) |  | 12.5 ± 0.0 | 12.5 ± 0.0 | — |" in lines
     assert "## sgan: extra figures" in md and "## granp: extra figures" not in md and "## x: extra figures" not in md
     assert "| min-of-K ADE, 0-5 s (m) (`min_of_k_ade_m`) | 0.800 ± 0.141 |" in lines
-    assert "| K (samples per target) (`sgan_samples_k`) | 20.000 ± 0.000 |" in lines
+    assert "| K (samples per target) (`sgan_samples_k`) | 20.000 |" in lines
     assert "- **sgan**: fitted Gaussian" in lines

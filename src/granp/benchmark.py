@@ -65,6 +65,8 @@ EXTRA_LABELS = {
     "min_of_k_ade_m": "min-of-K ADE, 0-5 s (m)",
     "min_of_k_fde_m": "min-of-K FDE, 5 s (m)",
     "sgan_samples_k": "K (samples per target)",
+    "inference_ms_per_1000_k_samples": "inference, K samples, timed by the model (ms per 1000 samples)",
+    "inference_ms_per_1000_one_sample": "inference, one sample, timed by the model (ms per 1000 samples)",
 }
 
 
@@ -372,7 +374,7 @@ def format_markdown(summary: dict) -> str:
         lines += ["", f"## {r['model']}: extra figures", ""]
 
         def cell(mean, std):
-            return fmt(mean, 3) + (f" ± {fmt(std, 3)}" if std is not None else "")
+            return fmt(mean, 3) + (f" ± {fmt(std, 3)}" if std else "")  # no spread over seeds: the value alone
 
         if per_h:
             lines += ["| Figure | " + " | ".join(f"{h} s" for h in horizons) + " |", "|---|" + "---:|" * len(horizons)]
