@@ -130,7 +130,7 @@ def _check_writable(out: Path) -> None:
         raise GranpError(f"{out}: cannot be written ({exc.strerror or exc})") from None
 
 
-def export_onnx(ckpt: str | Path, out: str | Path, opset: int | None = None) -> dict:
+def export_onnx(ckpt: str | Path, out: str | Path) -> dict:
     """Write `ckpt`'s model to `out` (ONNX, atomically) and check it with onnxruntime against PyTorch on
     a random batch of other sizes than the traced one; returns what was written and the largest difference."""
     import torch
@@ -168,8 +168,7 @@ def export_onnx(ckpt: str | Path, out: str | Path, opset: int | None = None) -> 
     try:
         with torch.no_grad():
             program = torch.export.export(net, args, dynamic_shapes=(_dynamic_shapes(names),), strict=True)
-            onnx_program = torch.onnx.export(program, input_names=names, output_names=list(OUTPUTS), opset_version=opset,
-                                             dynamo=True, verbose=False)  # fmt: skip
+            onnx_program = torch.onnx.export(program, input_names=names, output_names=list(OUTPUTS), dynamo=True, verbose=False)
     except Exception as exc:  # torch.export and the ONNX translation raise many kinds; the first line says what
         first = next((line for line in str(exc).splitlines() if line.strip()), "")
         raise GranpError(f"{ckpt}: a {kind} model cannot be exported to ONNX ({type(exc).__name__}: {first[:200]})") from None

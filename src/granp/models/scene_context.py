@@ -87,7 +87,7 @@ class SceneAttention(nn.Module):
         b, m, hd = len(h), windows.shape[1], self.heads
         q = self.q(h).view(b, hd, 1, self.dh)
         kv = e.new_zeros(*windows.shape, 2 * hd * self.dh)
-        kv[windows] = self.kv(e)
+        kv[windows.nonzero(as_tuple=True)] = self.kv(e)  # by (scene, slot): exports to a row scatter, not one per value
         k, v = kv[scene].view(b, m, 2, hd, self.dh).permute(2, 0, 3, 1, 4)  # 2 x [B, H, M, dh]
         logits = (q @ k.transpose(-1, -2)).squeeze(2) / math.sqrt(self.dh)  # [B, H, M]
         w = self.q_offset(h).view(b, hd, -1)
