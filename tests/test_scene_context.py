@@ -251,3 +251,18 @@ def test_scene_model_through_the_commands(tiny_prepared, tmp_path):
     x0 = row["x"] + row["width"] / 2
     np.testing.assert_allclose(got["mean_xy"][:, 0] - x0, prepared["mean"][0, :, 1].numpy(), atol=2e-3)
     np.testing.assert_allclose(got["cov_xy"][:, 0, 0], prepared["cov"][0, :, 1, 1].numpy(), rtol=1e-3, atol=1e-5)
+
+
+def test_residuals_to_latent_keeps_window_errors_out_of_the_deterministic_path(tiny_prepared):
+    data = PreparedData(tiny_prepared)
+    model = _tiny_model(data, context="scene", residuals_to="latent").eval()
+    batch = next(iter(model.make_loader(data.split("test"), 256, training=False)))
+    assert batch["ctx_fut_mask"].any()
+    moved = {**batch, "ctx_fut": batch["ctx_fut"] + 3.0 * batch["ctx_fut_mask"][..., None]}
+    with torch.no_grad():
+        h = model.embed(batch)
+        rep, rep_moved = model.encode_scene(batch), model.encode_scene(moved)
+        torch.testing.assert_close(model.scene_r(batch, h, rep), model.scene_r(moved, h, rep_moved))
+        assert (rep.prior.mean - rep_moved.prior.mean).abs().max() > 1e-4
+    with pytest.raises(Exception, match="residuals_to"):
+        _tiny_model(data, context="scene", residuals_to="deterministic")

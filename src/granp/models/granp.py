@@ -53,6 +53,7 @@ class SceneRepresentation:
     point: torch.Tensor  # [S, M, 3] lon, lat, k of each window's reference point
     vehicle: torch.Tensor  # [S, M]
     prior: torch.distributions.Normal  # q(z | C) per scene: [S, hidden]
+    e_latent: torch.Tensor  # [n, hidden]: the windows as the latent path encodes them
 
 
 @dataclass
@@ -74,6 +75,10 @@ class GranpOptions:
     scene_targets: int = 16  # scene: targets per scene in a training batch at most
     similar_k: int = 32  # similar: nearest training pairs per target
     similar_bank: int = 8192  # similar: training pairs in the bank (stored in the checkpoint)
+    # scene / similar: which paths read the windows' observed constant-velocity residuals: "both", or
+    # "latent" (the deterministic path then sees where the windows' vehicles were and went before k, not
+    # their errors, so how predictable traffic is now reaches the decoder through z alone)
+    residuals_to: str = "both"
 
     def __post_init__(self):
         check_types(self)
@@ -123,7 +128,11 @@ class GRANP(TrajectoryModel):
             self.deterministic = DeterministicPath(hidden, 2, heads)
             self.latent = LatentPath(hidden, 2, o.z_sigma_min)
         else:
+            if o.residuals_to not in ("both", "latent"):
+                raise GranpError(f"option residuals_to: '{o.residuals_to}' is not one of both, latent")
             self.window_encoder = WindowEncoder(hist_steps, fut_steps, hidden)
+            if o.residuals_to == "latent":
+                self.latent_window_encoder = WindowEncoder(hist_steps, fut_steps, hidden)
             self.scene_attention = SceneAttention(hidden, heads)
             self.scene_latent = SceneLatent(hidden, o.z_sigma_min)
         self.decoder = GaussianDecoder(hidden, o.sigma_floor)
@@ -245,15 +254,20 @@ class GRANP(TrajectoryModel):
         """Normalised constant-velocity residuals, zero where unobserved: hist [..., 16, 4], fut [..., 25, 2]."""
         return self.decoding.cv_residuals(hist, fut) * mask[..., None].to(fut.dtype)
 
-    def _encode_windows(self, hist: torch.Tensor, fut: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
-        return self.window_encoder((hist - self.hist_mean) / self.hist_std, self._cv_residual(hist, fut, mask), mask)
+    def _encode_windows(self, hist: torch.Tensor, fut: torch.Tensor, mask: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Window encodings for the deterministic path and for the latent path (the same unless residuals_to: latent)."""
+        x, res = (hist - self.hist_mean) / self.hist_std, self._cv_residual(hist, fut, mask)
+        if self.options.residuals_to == "both":
+            e = self.window_encoder(x, res, mask)
+            return e, e
+        return self.window_encoder(x, torch.zeros_like(res), torch.zeros_like(mask)), self.latent_window_encoder(x, res, mask)
 
     def encode_scene(self, batch: dict) -> SceneRepresentation:
         """Only the real windows are encoded (packed): a batch's scenes are padded to its largest."""
         valid = batch["ctx_mask"]
-        e = self._encode_windows(batch["ctx_hist"][valid], batch["ctx_fut"][valid], batch["ctx_fut_mask"][valid])
-        prior = self.scene_latent([(e, valid.nonzero()[:, 0])], len(valid))
-        return SceneRepresentation(e, valid, batch["ctx_point"], batch["ctx_vehicle"], prior)
+        e, e_latent = self._encode_windows(batch["ctx_hist"][valid], batch["ctx_fut"][valid], batch["ctx_fut_mask"][valid])
+        prior = self.scene_latent([(e_latent, valid.nonzero()[:, 0])], len(valid))
+        return SceneRepresentation(e, valid, batch["ctx_point"], batch["ctx_vehicle"], prior, e_latent)
 
     def scene_r(self, batch: dict, h: torch.Tensor, rep: SceneRepresentation) -> torch.Tensor:
         """r* [B, T, hidden]: each target attends over its scene's windows, placed relative to it."""
@@ -271,8 +285,8 @@ class GRANP(TrajectoryModel):
         rep = self.encode_scene(batch)
         h = self.embed(batch)
         full = torch.ones(batch["fut"].shape[:2], dtype=torch.bool, device=h.device)
-        targets = self._encode_windows(batch["hist"], batch["fut"], full)
-        posterior = self.scene_latent([(rep.e, rep.valid.nonzero()[:, 0]), (targets, batch["scene"])], len(rep.valid))
+        targets = self._encode_windows(batch["hist"], batch["fut"], full)[1]
+        posterior = self.scene_latent([(rep.e_latent, rep.valid.nonzero()[:, 0]), (targets, batch["scene"])], len(rep.valid))
         z = posterior.rsample()[batch["scene"]]
         return self.decode_r(batch, h, self.scene_r(batch, h, rep), z), posterior, rep.prior
 
