@@ -13,6 +13,7 @@ import yaml
 
 from granp.datasets.prepared import EpochShuffle, PreparedData, ResumableLoader, make_loader, shard_loader
 from granp.errors import GranpError
+from granp.runs import load_checkpoint
 
 
 def _batches(loader) -> list[list[int]]:
@@ -85,6 +86,8 @@ def test_ddp_on_two_cpu_processes_logs_the_metrics_of_the_whole_validation_split
         assert logged[f"val_nll_nats_m_{h}s"] == pytest.approx(single["nll_nats_m"][h - 1], abs=1e-4)
         assert logged[f"val_coverage95_{h}s"] == pytest.approx(single["coverage95"][h - 1], abs=1e-4)
     # One optimiser step per pair of batches: each process served half of the epoch's batches.
-    n_train = len(PreparedData(tiny_prepared).split("train"))
-    assert torch.load(best, weights_only=True)["global_step"] == n_train // 64 // 2
+    model = load_checkpoint(best).model
+    epoch = model.make_loader(PreparedData(tiny_prepared).split("train"), model.loader_batch_size(48), training=True,
+                              drop_last=True)  # fmt: skip
+    assert torch.load(best, weights_only=True)["global_step"] == len(epoch) // 2
     assert proc.stdout.count("best checkpoint") == 1
