@@ -12,7 +12,7 @@ pytest.importorskip("sumo")
 from granp.datasets.prepare import prepare  # noqa: E402
 from granp.datasets.prepared import PreparedData  # noqa: E402
 from granp.datasets.protocol import LON_BRAKE  # noqa: E402
-from granp.datasets.simulated import DatasetConfig, simulate_dataset  # noqa: E402
+from granp.datasets.simulated import DatasetConfig, recording_phases, simulate_dataset  # noqa: E402
 from granp.errors import GranpError  # noqa: E402
 from granp.sim.demand import demand_rate  # noqa: E402
 
@@ -29,6 +29,18 @@ def test_mixed_cycle_repeats_and_warmup_knots_shift():
     congested = PROFILES["congested"].demand_knots(900.0)
     assert congested[0][0] == 0.0  # the first knot at the start of the warm-up
     assert PROFILES["freeflow"].demand_knots(900.0) == ()
+
+
+def test_phases_are_stratified_over_the_carriageways():
+    period = PROFILES["mixed"].period_s
+    for seed in (0, 1):
+        phases = recording_phases(DatasetConfig(recordings=4, minutes=10, seed=seed))
+        assert len(phases) == 4 and all(len(p) == 2 for p in phases)
+        spread = np.sort(np.ravel(phases))
+        # One carriageway per eighth of the cycle (rounded to 0.1 s), at a seeded offset.
+        assert np.allclose(np.diff(spread), period / 8, atol=0.11)
+        assert 0 <= spread[0] < period / 8
+    assert recording_phases(DatasetConfig(recordings=2, minutes=1, seed=0, profile="freeflow")) == [(0.0, 0.0)] * 2
 
 
 def test_demand_rate_interpolates_and_holds():

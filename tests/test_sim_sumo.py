@@ -138,7 +138,7 @@ def test_two_lanes_per_direction(tmp_path):
 @pytest.mark.parametrize(
     "changes",
     [{"minutes": 0}, {"lanes_per_direction": 4}, {"flow_upper": -1}, {"truck_share": 1.5},
-     {"seed": -1}, {"demand_knots": ((100.0, 1.0), (50.0, 1.0))}, {"demand_knots": ((0.0, -0.5),)}],
+     {"seed": -1}, {"demand_knots_upper": ((100.0, 1.0), (50.0, 1.0))}, {"demand_knots_lower": ((0.0, -0.5),)}],
 )
 def test_invalid_configs_are_rejected(changes):
     with pytest.raises(ValueError):

@@ -47,18 +47,25 @@ def recording_flows(cfg: DatasetConfig) -> list[tuple[float, float]]:
     scale = (cfg.lanes_per_direction - 1) / 2 if profile.lane_drop else 1.0
     flow_range = np.array(profile.flow_range) * scale
     base = np.linspace(*flow_range, cfg.recordings) if cfg.recordings > 1 else np.array([np.mean(flow_range)])
-    # The two directions of one recording differ a little, as on a real road.
-    skew = rng.uniform(0.85, 1.0, size=(cfg.recordings, 2))
+    skew = rng.uniform(*profile.direction_skew, size=(cfg.recordings, 2))
     return [(round(float(b * s[0])), round(float(b * s[1]))) for b, s in zip(base, skew)]
 
 
-def recording_phases(cfg: DatasetConfig) -> list[float]:
-    """Phase (s) of the profile's demand cycle per recording, drawn from the seed (0 without a cycle)."""
+def recording_phases(cfg: DatasetConfig) -> list[tuple[float, float]]:
+    """Phase (s) of the profile's demand cycle per recording and driving direction (0 without a cycle).
+
+    Stratified: the 2 x N carriageways of a call start their cycles evenly spread over one
+    period (offset and order drawn from the seed), so that their ends, the test split, see
+    every phase of it for any seed, instead of a seed's draws all landing on calm or on
+    jammed traffic.
+    """
     period = PROFILES[cfg.profile].period_s
     if period is None:
-        return [0.0] * cfg.recordings
+        return [(0.0, 0.0)] * cfg.recordings
     rng = np.random.default_rng([cfg.seed, 1])
-    return [round(float(p), 1) for p in rng.uniform(0.0, period, cfg.recordings)]
+    n = 2 * cfg.recordings
+    slots = (rng.permutation(n) + rng.uniform()) / n * period
+    return [(round(float(a), 1), round(float(b), 1)) for a, b in slots.reshape(-1, 2)]
 
 
 def simulate_dataset(out: str | Path, cfg: DatasetConfig, workers: int | None = None, progress: bool = True) -> list[Path]:
@@ -89,7 +96,9 @@ def simulate_dataset(out: str | Path, cfg: DatasetConfig, workers: int | None = 
     return [out]
 
 
-def _simulate_one(out: Path, cfg: DatasetConfig, rec_id: int, flow: tuple[float, float], phase: float, q) -> dict:
+def _simulate_one(
+    out: Path, cfg: DatasetConfig, rec_id: int, flow: tuple[float, float], phase: tuple[float, float], q
+) -> dict:
     from granp.sim import SimConfig, simulate
 
     seed = int(np.random.SeedSequence([cfg.seed, rec_id]).generate_state(1)[0] % (2**31))
@@ -102,7 +111,8 @@ def _simulate_one(out: Path, cfg: DatasetConfig, rec_id: int, flow: tuple[float,
         flow_lower=flow[1],
         warmup_s=profile.warmup_s,
         lane_drop=profile.lane_drop,
-        demand_knots=profile.demand_knots(cfg.minutes * 60, phase),
+        demand_knots_upper=profile.demand_knots(cfg.minutes * 60, phase[0]),
+        demand_knots_lower=profile.demand_knots(cfg.minutes * 60, phase[1]),
     )
     with tempfile.TemporaryDirectory(prefix=f"granp-sim-{rec_id:02d}-") as work:
         raw = simulate(sim_cfg, Path(work), progress=lambda frac: q.put((rec_id, frac)))
@@ -145,9 +155,10 @@ def _check_or_write_config(out: Path, cfg: DatasetConfig) -> None:
             "name": profile.name,
             "lane_drop": profile.lane_drop,
             "warmup_s": profile.warmup_s,
-            "cycle_phase_s": recording_phases(cfg),
+            "cycle_phase_s": [list(p) for p in recording_phases(cfg)],
             "demand_knots_s_factor": [
-                [list(k) for k in profile.demand_knots(cfg.minutes * 60, phase)] for phase in recording_phases(cfg)
+                [[list(k) for k in profile.demand_knots(cfg.minutes * 60, p)] for p in phases]
+                for phases in recording_phases(cfg)
             ],
         },
     }

@@ -181,13 +181,13 @@ def sample_vehicles(
     truck_share: float,
     duration: float,
     n_lanes: int,
-    knots: tuple[tuple[float, float], ...] = (),
+    knots: dict[int, tuple[tuple[float, float], ...]] | None = None,
 ) -> pd.DataFrame:
-    """One row per vehicle, sorted by departure; ``flows`` maps direction to veh/h (scaled over time by ``knots``)."""
+    """One row per vehicle, sorted by departure; ``flows`` maps direction to veh/h, scaled over time by its ``knots``."""
     lane_shares = _lane_shares(n_lanes, truck_share)
     parts = []
     for direction, flow in flows.items():
-        depart, lane = _platoon_departures(rng, flow, knots, duration, lane_shares)
+        depart, lane = _platoon_departures(rng, flow, (knots or {}).get(direction, ()), duration, lane_shares)
         parts.append(pd.DataFrame({"direction": direction, "depart": depart, "lane": lane}))
     vehicles = pd.concat(parts, ignore_index=True)
     vehicles = vehicles.sort_values(["depart", "direction"], kind="stable", ignore_index=True)

@@ -24,6 +24,9 @@ class Profile:
     # at times >= 0 repeat every `period_s` seconds.
     knots: tuple[tuple[float, float], ...] = ()
     period_s: float | None = None
+    # The two directions of a recording differ a little, as on a real road: each one's
+    # base demand is the recording's times a factor drawn from this range.
+    direction_skew: tuple[float, float] = (0.85, 1.0)
 
     def demand_knots(self, recorded_s: float, phase_s: float = 0.0) -> tuple[tuple[float, float], ...]:
         """Knots in SUMO time (seconds from the start of the warm-up) for a recording of ``recorded_s``.
@@ -49,23 +52,32 @@ PROFILES = {
     # Today's traffic, with the longitudinal realism: no bottleneck, constant demand.
     "freeflow": Profile("freeflow", lane_drop=False, flow_range=(1500.0, 3600.0), warmup_s=120.0),
     # Free flow with a one-minute demand surge every 5 minutes: the merge may break
-    # down, the queue grows upstream into the window and dissolves once demand falls
-    # (to half: a broken-down merge discharges less than it carried before).
+    # down, the queue grows upstream into the window and dissolves once demand falls.
+    # A broken-down merge discharges far less than it carried before (about 1900 veh/h
+    # against 2900-3500 before breaking down): the cycle's mean demand (0.79 x base) stays
+    # below that, so that every queue dissolves within the cycle instead of building up
+    # from cycle to cycle (the end of a recording, its test split, was jammed where its
+    # start was calm). The warm-up covers one whole cycle for the same reason: the
+    # recorded period starts in the cycle's steady state, not on an empty road.
     "mixed": Profile(
         "mixed",
         lane_drop=True,
         flow_range=(2000.0, 2400.0),
-        warmup_s=120.0,
-        knots=((0.0, 1.0), (30.0, 1.0), (60.0, 1.45), (120.0, 1.45), (150.0, 0.5), (300.0, 0.5)),
+        warmup_s=300.0,
+        knots=((0.0, 0.9), (30.0, 0.9), (60.0, 1.45), (120.0, 1.45), (150.0, 0.4), (300.0, 0.4)),
         period_s=300.0,
     ),
-    # A queue built during the warm-up, then demand near the merge's discharge rate.
+    # A queue built during the warm-up, then demand a little below the broken-down merge's
+    # discharge rate, so that the queue through the window slowly dissolves (a queue held
+    # at the discharge rate stands still at 8-15 km/h and stops and goes). The warm-up's
+    # surge (2.2 x) lies far above what the merge carries before breaking down, so that it
+    # breaks down in every recording (1.5 x and 1.8 x left some free-flowing).
     "congested": Profile(
         "congested",
         lane_drop=True,
         flow_range=(1900.0, 2100.0),
         warmup_s=300.0,
-        knots=((-300.0, 1.5), (-120.0, 1.5), (-60.0, 1.0)),
+        knots=((-300.0, 2.2), (-120.0, 2.2), (-60.0, 0.9)),
     ),
 }
 DEFAULT_PROFILE = "mixed"

@@ -33,6 +33,7 @@ SPATIAL_MARGIN = 60.0 * SMOOTHING_REACH_S
 # SUMO needs a nonzero global duration to enable its continuous lane-change
 # model; the per-type maxSpeedLat then sets each vehicle's actual duration.
 LANE_CHANGE_DURATION_S = 4.0
+RECORDED_AREA = "recorded"
 STEP_LOG_PERIOD = 5 * FRAME_RATE
 STEP_LOG = re.compile(rb"Step #(\d+(?:\.\d+)?)")
 
@@ -52,9 +53,10 @@ class SimConfig:
     truck_share: float = 0.18
     warmup_s: float = 120.0  # simulated before recording so that the road is filled
     lane_drop: bool = False  # close the median lane downstream of the window (a bottleneck)
-    # Demand over time: (time s from the start of the warm-up, factor on the flows),
-    # interpolated linearly and held beyond the ends; empty is constant demand.
-    demand_knots: tuple[tuple[float, float], ...] = ()
+    # Demand over time per direction: (time s from the start of the warm-up, factor on
+    # the flow), interpolated linearly and held beyond the ends; empty is constant demand.
+    demand_knots_upper: tuple[tuple[float, float], ...] = ()
+    demand_knots_lower: tuple[tuple[float, float], ...] = ()
 
     def __post_init__(self) -> None:
         if self.minutes <= 0:
@@ -67,9 +69,10 @@ class SimConfig:
             raise ValueError("truck_share must lie in [0, 1]")
         if self.warmup_s < 0:
             raise ValueError("warmup_s must not be negative")
-        times = [t for t, _ in self.demand_knots]
-        if times != sorted(times) or any(f < 0 for _, f in self.demand_knots):
-            raise ValueError("demand_knots must have increasing times and non-negative factors")
+        for knots in (self.demand_knots_upper, self.demand_knots_lower):
+            times = [t for t, _ in knots]
+            if times != sorted(times) or any(f < 0 for _, f in knots):
+                raise ValueError("demand knots must have increasing times and non-negative factors")
         if not 0 <= self.seed < 2**31:
             raise ValueError("seed must lie in [0, 2**31) (SUMO's --seed is a 32-bit int)")
 
@@ -106,16 +109,17 @@ def simulate(
     end_time = config.warmup_s + config.n_frames / FRAME_RATE
     types = sample_types(rng)
     flows = {1: config.flow_upper, 2: config.flow_lower}
-    demand = sample_vehicles(
-        rng, types, flows, config.truck_share, end_time, config.lanes_per_direction, config.demand_knots
-    )
+    knots = {1: config.demand_knots_upper, 2: config.demand_knots_lower}
+    demand = sample_vehicles(rng, types, flows, config.truck_share, end_time, config.lanes_per_direction, knots)
     routes = workdir / "demand.rou.xml"
     write_routes(routes, types, demand, layout.routes)
 
     fcd = workdir / "fcd.parquet"
     collisions = workdir / "collisions.xml"
     statistics = workdir / "statistics.xml"
-    command = _sumo_command(config, net, routes, fcd, collisions, statistics, end_time)
+    area = workdir / "recorded_area.add.xml"
+    _write_recorded_area(area, layout)
+    command = _sumo_command(config, net, routes, area, fcd, collisions, statistics, end_time)
     _run_with_progress(command, end_time, workdir / "sumo.log", progress)
     inserted = int(ET.parse(statistics).getroot().find("vehicles").attrib["inserted"])
 
@@ -142,13 +146,35 @@ def _sumo_binary(name: str) -> Path:
     return Path(sumo.SUMO_HOME) / "bin" / name
 
 
+def _recorded_x_range(layout: RoadLayout) -> tuple[float, float]:
+    """SUMO x range whose front-bumper positions the tracks need: the window and the smoothing's reach."""
+    return layout.window_start - SPATIAL_MARGIN, layout.window_start + WINDOW_LENGTH + SPATIAL_MARGIN
+
+
+def _write_recorded_area(path: Path, layout: RoadLayout) -> None:
+    """A rectangle over both carriageways around the window: SUMO writes FCD rows only inside it.
+
+    Most simulated vehicle-steps lie outside the window (the road is 2 km long so that
+    vehicles enter it settled and queues have room); writing and reading them took
+    most of a congested run's time outside SUMO's own step.
+    """
+    x_low, x_high = _recorded_x_range(layout)
+    x_low, x_high = x_low - 1.0, x_high + 1.0  # a superset of the rows kept in _tracks_from_fcd
+    y_low, y_high = -layout.lower_markings[-1] - 10.0, 10.0
+    corners = [(x_low, y_low), (x_high, y_low), (x_high, y_high), (x_low, y_high), (x_low, y_low)]
+    shape = " ".join(f"{x:.2f},{y:.2f}" for x, y in corners)
+    path.write_text(f'<additional>\n  <poly id="{RECORDED_AREA}" shape="{shape}" color="0,0,0"/>\n</additional>\n')
+
+
 def _sumo_command(
-    config: SimConfig, net: Path, routes: Path, fcd: Path, collisions: Path, statistics: Path, end_time: float
+    config: SimConfig, net: Path, routes: Path, area: Path, fcd: Path, collisions: Path, statistics: Path,
+    end_time: float,
 ) -> list[str]:
     return [
         str(_sumo_binary("sumo")),
         "--net-file", str(net),
         "--route-files", str(routes),
+        "--additional-files", str(area),
         "--begin", "0",
         "--end", f"{end_time:.2f}",
         "--step-length", f"{1 / FRAME_RATE}",
@@ -161,6 +187,7 @@ def _sumo_command(
         "--statistic-output", str(statistics),
         "--fcd-output", str(fcd),
         "--fcd-output.attributes", "x,y,speed,acceleration",
+        "--fcd-output.filter-shapes", RECORDED_AREA,
         # Of the warm-up only the smoothing's history is needed.
         "--device.fcd.begin", f"{max(0.0, config.warmup_s - SMOOTHING_REACH_S - 1):.2f}",
         "--step-log.period", str(STEP_LOG_PERIOD),
@@ -207,8 +234,7 @@ def _tracks_from_fcd(
     Returns the rows inside the window and the recorded period, sorted by
     (``sumo_index``, ``frame``) where ``sumo_index`` is the row in ``demand``.
     """
-    x_low = layout.window_start - SPATIAL_MARGIN
-    x_high = layout.window_start + WINDOW_LENGTH + SPATIAL_MARGIN
+    x_low, x_high = _recorded_x_range(layout)
     fcd = pd.read_parquet(
         fcd_path,
         columns=["timestep_time", "vehicle_id", "vehicle_x", "vehicle_y",
