@@ -10,7 +10,8 @@ the stored context encoded once; scene: whole scenes, each scene's windows encod
 once per batch, included in the time). Latency, one scene: paper, one target
 vehicle with its neighbours; scene, all test targets of one scene with its context
 (the median scene), median over 200 calls. Batches are gathered before timing; the
-time to gather them is printed apart. --profile prints where the time of a training
+time to gather them is printed apart. Beside each wall-clock figure, the same per CPU second of
+this process (with OMP_NUM_THREADS=1 the figure a busy, shared machine still measures fairly). --profile prints where the time of a training
 step goes (torch.profiler, top operators).
 """
 
@@ -62,11 +63,12 @@ def main() -> None:
 
     for b in batches[:3]:
         step(b)
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     for b in batches[3:]:
         step(b)
-    dt = time.perf_counter() - t0
-    print(f"training: {n_targets / dt:.0f} target samples/s ({1000 * dt / args.steps:.1f} ms per step)")
+    dt, cpu = time.perf_counter() - t0, time.process_time() - c0
+    print(f"training: {n_targets / dt:.0f} target samples/s ({1000 * dt / args.steps:.1f} ms per step); "
+          f"{n_targets / cpu:.0f} per CPU second")
 
     if args.profile:
         from torch.profiler import ProfilerActivity, profile
@@ -87,12 +89,12 @@ def main() -> None:
     n = sum(len(b["fut"]) for b in test_batches)
     print(f"gathering test batches: {1000 * (time.perf_counter() - t0) / n * 512:.1f} ms per 512 samples")
     model.predict(test_batches[0])
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     for b in test_batches:
         model.predict(b)
-    dt = time.perf_counter() - t0
+    dt, cpu = time.perf_counter() - t0, time.process_time() - c0
     what = "each batch's scene windows encoded once per scene" if opts.context == "scene" else f"context of {opts.eval_context_size} encoded once"
-    print(f"inference: {n / dt:.0f} samples/s (batch 512, {what})")
+    print(f"inference: {n / dt:.0f} samples/s (batch 512, {what}); {n / cpu:.0f} per CPU second")
 
     if opts.context == "scene":
         sets = model.prediction_set(test)
@@ -104,12 +106,14 @@ def main() -> None:
     else:
         one = test[np.array([len(test) // 2])]
         scene = "one target with its neighbours"
-    times = []
+    times, cpus = [], []
     for _ in range(200):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         model.predict(one)
         times.append(time.perf_counter() - t0)
-    print(f"latency, one scene ({scene}): {1000 * np.median(times):.2f} ms median, {1000 * np.percentile(times, 95):.2f} ms p95")
+        cpus.append(time.process_time() - c0)
+    print(f"latency, one scene ({scene}): {1000 * np.median(times):.2f} ms median, {1000 * np.percentile(times, 95):.2f} ms p95; "
+          f"{1000 * np.median(cpus):.2f} CPU ms median")
 
 
 if __name__ == "__main__":

@@ -157,7 +157,8 @@ def tiny_prepared(tmp_path_factory):
     return root / "prep"
 
 
-TINY_CONFIG = {"batch_size": 48, "options": {"hidden": 16, "heads": 2, "context_size": 16, "eval_context_size": 32, "z_samples": 3}}
+TINY_CONFIG = {"batch_size": 48, "options": {"hidden": 16, "heads": 2, "context": "paper", "context_size": 16,
+                                             "eval_context_size": 32, "z_samples": 3}}  # fmt: skip
 
 # Small options of every registered model, so that every test runs in seconds on two cores.
 TINY_MODEL_OPTIONS = {

@@ -68,7 +68,7 @@ def test_ddp_on_two_cpu_processes_logs_the_metrics_of_the_whole_validation_split
     from granp.evaluate import evaluate
 
     cfg = tmp_path / "tiny.yaml"
-    cfg.write_text(yaml.safe_dump({"batch_size": 48, "options": {"hidden": 16, "heads": 2, "context_size": 16,
+    cfg.write_text(yaml.safe_dump({"batch_size": 48, "options": {"hidden": 16, "heads": 2, "context": "paper", "context_size": 16,
                                                                   "eval_context_size": 32, "z_samples": 3}}))  # fmt: skip
     out = tmp_path / "run"
     cmd = [sys.executable, "-m", "granp.cli", "train", "--data", str(tiny_prepared), "--out", str(out), "--config", str(cfg),

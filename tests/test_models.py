@@ -51,7 +51,7 @@ def test_cv_is_exact_for_constant_velocity():
 
 
 def _model(data, **kw):
-    model = build_model("granp", GranpOptions(hidden=16, heads=2, eval_context_size=20, **kw), data.stats, data.protocol)
+    model = build_model("granp", GranpOptions(hidden=16, heads=2, eval_context_size=20, **{"context": "paper", **kw}), data.stats, data.protocol)
     model.setup_training(data.split("train"), seed=0)
     return model
 
@@ -160,7 +160,7 @@ def test_cv_is_evaluated_with_the_spread_of_the_evaluated_sets_training_split(ti
 def test_paper_context_batch_of_one_vehicle_is_skipped_not_a_crash(tiny_prepared):
     data = PreparedData(tiny_prepared)
     train = data.split("train")
-    model = build_model("granp", GranpOptions(hidden=8, heads=2, context_size=4), data.stats, data.protocol)
+    model = build_model("granp", GranpOptions(hidden=8, heads=2, context="paper", context_size=4), data.stats, data.protocol)
     one_vehicle = np.flatnonzero(train.batch(np.arange(len(train)))["vehicle"].numpy() == int(train[0]["vehicle"]))[:10]
     assert len(one_vehicle) == 10
     assert model.training_loss(train.batch(one_vehicle), epoch=0) is None

@@ -155,7 +155,7 @@ def test_similar_context_nearest_allowed_training_pairs(tiny_prepared):
 
 def test_paper_context_training_drops_targets_own_vehicles(tiny_prepared):
     data = PreparedData(tiny_prepared)
-    model = _tiny_model(data, context_size=16)
+    model = _tiny_model(data, context="paper", context_size=16)
     train = data.split("train")
     # Consecutive samples of the same vehicles: context and targets share vehicles.
     batch = train[np.arange(64)]

@@ -67,7 +67,7 @@ class GranpOptions:
     eval_context_size: int = 256  # fixed context set from the training split for validation and evaluation
     z_samples: int = 8  # z samples for the sample-averaged NLL at evaluation
     kl_weight: float = 1.0
-    context: str = "paper"  # paper | scene | similar (see the module docstring)
+    context: str = "scene"  # paper | scene | similar (see the module docstring); scene won on validation
     scene_window_s: float = 10.0  # scene: reference steps of the windows reach this far back from t
     scene_ref_every_s: float = 2.0  # scene: spacing of the reference steps
     scene_range_m: float = 300.0  # scene: a target attends to windows within this longitudinal distance
