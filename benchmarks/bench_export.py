@@ -9,6 +9,9 @@ Batches: the first test batch of each size from PREPARED (whole scenes with scen
 context, so a batch may hold a few targets fewer), or without --data random batches of
 the file's input shapes (scene context: scenes of 5 targets with 32 windows each).
 Prints per batch size the median time of --repeats calls and target samples per second.
+"torch padded" times PyTorch on what the exported graph computes: GRANP's eager forward runs
+its GAT on groups of targets by neighbour count (a data-dependent saving a traced graph cannot
+make), so it is also timed as a traced run sees it, on the whole padded batch.
 """
 
 from __future__ import annotations
@@ -19,6 +22,7 @@ import statistics
 import tempfile
 import time
 from pathlib import Path
+from unittest import mock
 
 import numpy as np
 import onnxruntime
@@ -73,18 +77,21 @@ def main() -> None:
     names = info["inputs"]
     print(f"{args.ckpt}: {info['model']}, context {getattr(model.options, 'context', '-')}; {args.threads} thread(s); "
           f"batches from {args.data or 'random inputs'}")  # fmt: skip
-    print(f"{'batch':>6} {'torch ms':>9} {'onnx ms':>8} {'torch /s':>9} {'onnx /s':>8} {'onnx/torch':>10} {'max diff':>9}")
+    print(f"{'batch':>6} {'torch ms':>9} {'padded ms':>10} {'onnx ms':>8} {'torch /s':>9} {'onnx /s':>8} {'onnx/torch':>10} "
+          f"{'onnx/padded':>11} {'max diff':>9}")  # fmt: skip
     for size, batch in batches(model, protocol, [int(b) for b in args.batches.split(",")], args.data).items():
         feed = {k: batch[k].numpy() for k in names}
         n = len(batch["hist"])
         with torch.no_grad():
             want = model.predict(batch)
             t_torch = median_s(lambda: model.predict(batch), args.repeats)
+            with mock.patch("torch.compiler.is_compiling", return_value=True):
+                t_padded = median_s(lambda: model.predict(batch), args.repeats)
         got = session.run(None, feed)
         diff = max(float(np.abs(g - w.numpy()).max()) for g, w in zip(got, (want.mean, want.sigma, want.rho)))
         t_onnx = median_s(lambda: session.run(None, feed), args.repeats)
-        print(f"{n:>6} {t_torch * 1e3:>9.2f} {t_onnx * 1e3:>8.2f} {n / t_torch:>9.0f} {n / t_onnx:>8.0f} "
-              f"{t_torch / t_onnx:>9.2f}x {diff:>9.1e}")  # fmt: skip
+        print(f"{n:>6} {t_torch * 1e3:>9.2f} {t_padded * 1e3:>10.2f} {t_onnx * 1e3:>8.2f} {n / t_torch:>9.0f} "
+              f"{n / t_onnx:>8.0f} {t_torch / t_onnx:>9.2f}x {t_padded / t_onnx:>10.2f}x {diff:>9.1e}")  # fmt: skip
 
 
 if __name__ == "__main__":
