@@ -11,6 +11,7 @@ from granp.layers.gat import GraphEncoder
 # Groups of targets by neighbour count in one GAT pass: attention costs V^2 per graph, and one dense
 # scene's target would otherwise pad every graph of the batch to its size.
 GAT_GROUPS = 4
+GAT_GROUP_MIN = 32  # targets per group at least: below that the extra passes cost more than the padding
 
 
 class RecurrentGraphEmbedding(nn.Module):
@@ -33,12 +34,13 @@ class RecurrentGraphEmbedding(nn.Module):
         b, t, f = hist.shape
         nodes = torch.cat([hist[:, None], nbr_hist], dim=1)  # [B, V, T, F]
         # Grouping by data-dependent counts is an eager-mode saving; a traced graph (granp export) pads the batch.
-        if counts is None or return_attention or torch.compiler.is_compiling():
+        groups = min(GAT_GROUPS, b // GAT_GROUP_MIN)
+        if counts is None or return_attention or groups < 2 or torch.compiler.is_compiling():
             target, attention = self._gat(nodes, adj)
         else:
             target = hist.new_empty(b, t, self.gat.layers[-1].out_dim)
             order = torch.argsort(counts)
-            for group in order.tensor_split(GAT_GROUPS):
+            for group in order.tensor_split(groups):
                 if len(group):
                     v = int(counts[group].max()) + 1
                     target[group] = self._gat(nodes[group, :v], adj[group, :, :v, :v])[0]
