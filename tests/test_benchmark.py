@@ -80,7 +80,7 @@ def test_benchmark_json_means_and_stds_over_seeds(bench):
     assert summary["models"][0]["rmse_m_std"] == [0.0] * 5  # constant velocity has nothing random
     md = (bench / "benchmark.md").read_text()
     assert "| Metric | Time | cv | slstm |" in md and " ± " in md and f"({n_ego} samples" in md
-    assert "| Optimiser steps |  | — | 3 / 3 |" in md and "| Stopped by |  | — | max_steps / max_steps |" in md
+    assert "| Optimiser steps |  | — | 3 |" in md and "| Stopped by |  | — | max_steps |" in md  # the same for both seeds
     for label in ("RMSE (m)", "NLL (nats, m)", "95 % coverage", "Inference (ms per 1000 samples)"):
         assert label in md
     assert (bench / "benchmark.png").stat().st_size > 10_000 and (bench / "benchmark.svg").exists()

@@ -359,7 +359,7 @@ def format_markdown(summary: dict) -> str:
     header, rows = table_one(results)
     lines.append(markdown(header, rows + [inference_row(results)]))
     if not summary.get("ckpt_dir"):
-        lines += ["", "## Training used (per seed)", "", markdown(["Training", "", *header[2:]], training_rows(results))]
+        lines += ["", "## Training used (per seed; one value: the same for every seed)", "", markdown(["Training", "", *header[2:]], training_rows(results))]
     ego = (summary.get("ego_subset") or {}).get("models")
     if ego:
         lines += ["", f"## Test samples with an ego ({ego[0]['n_samples']} samples, the subset PiP is comparable on)", ""]

@@ -79,10 +79,13 @@ def inference_row(results: list[dict]) -> list[str]:
 
 
 def training_rows(results: list[dict]) -> list[list[str]]:
-    """What each model's training used (a benchmark entry's `used`: one value per seed), one row per figure."""
+    """What each model's training used (a benchmark entry's `used`: one value per seed, shown once when
+    every seed's is the same), one row per figure."""
     def cell(r, key):
         values = [v for v in (r.get("used") or {}).get(key, []) if v is not None]
-        return " / ".join(str(v) for v in values) if values else DASH
+        if not values:
+            return DASH
+        return str(values[0]) if len(set(values)) == 1 else " / ".join(str(v) for v in values)
 
     labels = (("batch_size", "Batch size"), ("steps", "Optimiser steps"), ("samples_seen", "Training samples seen"),
               ("epochs", "Epochs"), ("stopped_by", "Stopped by"))  # fmt: skip
