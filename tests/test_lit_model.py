@@ -2,6 +2,7 @@
 trainer.predict returns every test sample's prediction once."""
 
 import lightning as L
+import numpy as np
 import pytest
 import torch
 
@@ -47,3 +48,25 @@ def test_trainer_predict_returns_each_sample_once_with_the_models_prediction(tin
         direct = module.model.predict(dm.splits["test"].batch(first["index"].numpy()))
     torch.testing.assert_close(first["prediction"].mean, direct.mean)
     torch.testing.assert_close(first["prediction"].sigma, direct.sigma)
+
+
+def test_a_step_another_process_skips_is_skipped_here_too(tiny_run):
+    """Under DDP one process's empty batch (paper context: no usable context pair) must skip every
+    process's step, or the others would wait for its gradients forever."""
+    from types import SimpleNamespace
+
+    from granp.datasets.prepared import PreparedData
+
+    module = load_checkpoint(tiny_run["out"] / "checkpoints" / "best.ckpt")
+    module.train()
+    train = PreparedData(tiny_run["data"]).split("train")
+    batch = train[np.sort(np.random.default_rng(0).choice(len(train), 64, replace=False))]  # many vehicles
+    asked = []
+
+    def any_process(decision, all=True):
+        asked.append((decision, all))
+        return True  # as if another process had nothing to learn from
+
+    module._trainer = SimpleNamespace(strategy=SimpleNamespace(reduce_boolean_decision=any_process), current_epoch=0)
+    assert module.training_step(batch, 0) is None
+    assert asked == [(False, False)]  # this process had a loss, and asked whether any process skips

@@ -27,8 +27,10 @@ class LitModel(L.LightningModule):
 
     def training_step(self, batch, batch_idx):
         out = self.model.training_loss(batch, self.current_epoch)
-        if out is None:
-            return None  # Lightning skips the optimiser step
+        # A batch with nothing to learn from skips the optimiser step; under DDP every process skips it
+        # together (the others would wait for its gradients forever).
+        if self.trainer.strategy.reduce_boolean_decision(out is None, all=False):
+            return None
         n = len(batch["hist"])
         for key, value in out.items():
             self.log(f"train_{key}", value, prog_bar=key in ("loss", "kl_nats"), batch_size=n)
