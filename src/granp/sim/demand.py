@@ -183,7 +183,7 @@ def sample_vehicles(
     n_lanes: int,
     knots: dict[int, tuple[tuple[float, float], ...]] | None = None,
 ) -> pd.DataFrame:
-    """One row per vehicle, sorted by departure; ``flows`` maps direction to veh/h, scaled over time by its ``knots``."""
+    """One row per vehicle, sorted by departure; ``flows`` maps direction to veh/h, scaled over time by its knots."""
     lane_shares = _lane_shares(n_lanes, truck_share)
     parts = []
     for direction, flow in flows.items():

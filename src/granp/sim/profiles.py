@@ -54,11 +54,12 @@ PROFILES = {
     # Free flow with a one-minute demand surge every 5 minutes: the merge may break
     # down, the queue grows upstream into the window and dissolves once demand falls.
     # A broken-down merge discharges far less than it carried before (about 1900 veh/h
-    # against 2900-3500 before breaking down): the cycle's mean demand (0.79 x base) stays
-    # below that, so that every queue dissolves within the cycle instead of building up
-    # from cycle to cycle (the end of a recording, its test split, was jammed where its
-    # start was calm). The warm-up covers one whole cycle for the same reason: the
-    # recorded period starts in the cycle's steady state, not on an empty road.
+    # against 2900-3500 before): the cycle's mean demand (0.79 x base, 1580-1900 veh/h) stays
+    # at or below that, so that a queue can dissolve within the cycle instead of building up
+    # from cycle to cycle (at a mean of 0.86 x the end of a recording, its test split, was
+    # jammed where its start was calm). The warm-up covers one whole cycle for the same
+    # reason: the recorded period starts in the cycle's steady state, not on an empty road.
+    # Whether the merge breaks down at all in a surge stays a matter of chance.
     "mixed": Profile(
         "mixed",
         lane_drop=True,
@@ -67,17 +68,15 @@ PROFILES = {
         knots=((0.0, 0.9), (30.0, 0.9), (60.0, 1.45), (120.0, 1.45), (150.0, 0.4), (300.0, 0.4)),
         period_s=300.0,
     ),
-    # A queue built during the warm-up, then demand a little below the broken-down merge's
-    # discharge rate, so that the queue through the window slowly dissolves (a queue held
-    # at the discharge rate stands still at 8-15 km/h and stops and goes). The warm-up's
-    # surge (2.2 x) lies far above what the merge carries before breaking down, so that it
-    # breaks down in every recording (1.5 x and 1.8 x left some free-flowing).
+    # A queue built during the warm-up, then demand near the merge's discharge rate.
+    # (A stronger warm-up surge, 2.2 x, followed by 0.9 x, built a longer queue: mean car
+    # speed 12.6 instead of 26 km/h, brake share 38 instead of 43 %; not kept.)
     "congested": Profile(
         "congested",
         lane_drop=True,
         flow_range=(1900.0, 2100.0),
         warmup_s=300.0,
-        knots=((-300.0, 2.2), (-120.0, 2.2), (-60.0, 0.9)),
+        knots=((-300.0, 1.5), (-120.0, 1.5), (-60.0, 1.0)),
     ),
 }
 DEFAULT_PROFILE = "mixed"
