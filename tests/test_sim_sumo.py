@@ -143,3 +143,21 @@ def test_two_lanes_per_direction(tmp_path):
 def test_invalid_configs_are_rejected(changes):
     with pytest.raises(ValueError):
         SimConfig(**{"minutes": 1, "seed": 0, **changes})
+
+
+def test_recorded_area_covers_every_kept_row(tmp_path):
+    # SUMO writes FCD only inside this polygon: it must hold every position the tracks keep.
+    import xml.etree.ElementTree as ET
+
+    from granp.sim.network import RoadLayout
+    from granp.sim.sumo import _recorded_x_range, _write_recorded_area
+
+    layout = RoadLayout(3)
+    _write_recorded_area(tmp_path / "area.xml", layout)
+    (poly,) = ET.parse(tmp_path / "area.xml").getroot()
+    xs, ys = zip(*(map(float, p.split(",")) for p in poly.get("shape").split()))
+    x_low, x_high = _recorded_x_range(layout)
+    assert min(xs) < x_low and max(xs) > x_high
+    sumo_y = [-m for m in layout.upper_markings + layout.lower_markings]  # SUMO y is the negated image y
+    assert min(ys) < min(sumo_y) and max(ys) > max(sumo_y)
+    assert x_low < layout.window_start and x_high > layout.window_start + 420
