@@ -35,7 +35,7 @@ class RecurrentGraphEmbedding(nn.Module):
         nodes = torch.cat([hist[:, None], nbr_hist], dim=1)  # [B, V, T, F]
         # Grouping by data-dependent counts is an eager-mode saving; a traced graph (granp export) pads the batch.
         groups = min(GAT_GROUPS, b // GAT_GROUP_MIN)
-        if counts is None or return_attention or groups < 2 or torch.compiler.is_compiling():
+        if torch.compiler.is_compiling() or counts is None or return_attention or groups < 2:  # first: no guard on b
             target, attention = self._gat(nodes, adj)
         else:
             target = hist.new_empty(b, t, self.gat.layers[-1].out_dim)
