@@ -92,7 +92,7 @@ def test_benchmark_json_means_and_stds_over_seeds(bench):
 
 def test_benchmark_reuses_resumes_and_redoes_only_what_changed(bench, tiny_prepared, tiny_configs, monkeypatch, capsys):
     seed0, seed1 = bench / "runs" / "slstm" / "seed0", bench / "runs" / "slstm" / "seed1"
-    before = {p: p.stat().st_mtime_ns for p in (seed0 / "checkpoints" / "best.ckpt", seed0 / "eval_test.json")}
+    before = {p: p.stat().st_mtime_ns for p in (seed0 / "checkpoints" / "best.ckpt", seed0 / "benchmark_eval_test.json")}
     first = read_benchmark(bench)["models"][1]["rmse_m"]
     monkeypatch.setenv(CONFIG_ENV, str(tiny_configs))
     argv = ["benchmark", "--data", str(tiny_prepared), "--models", "slstm", "--out", str(bench), "--seeds", "0,1", "--quiet"]

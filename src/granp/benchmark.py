@@ -167,7 +167,7 @@ def evaluations(name: str, data, ckpt: Path | None, seed: int, keep: Path | None
            "seed": seed, "threads": INFERENCE_THREADS, "batch_size": INFERENCE_BATCH}  # fmt: skip
     out = {}
     for subset in ("test", "ego"):
-        path = keep / f"eval_{subset}.json" if keep else None
+        path = keep / f"benchmark_eval_{subset}.json" if keep else None  # not eval_*.json: granp report reads those
         kept = _read_kept(path)
         if kept.get("key") == key:
             out[subset] = kept["result"]
