@@ -177,3 +177,20 @@ def test_markdown_marks_best_dashes_what_a_model_lacks_and_never_invents_figures
     assert "| min-of-K ADE, 0-5 s (m) (`min_of_k_ade_m`) | 0.800 ± 0.141 |" in lines
     assert "| K (samples per target) (`sgan_samples_k`) | 20.000 |" in lines
     assert "- **sgan**: fitted Gaussian" in lines
+
+
+def test_report_reads_the_benchmark(bench, tiny_run, tmp_path):
+    from granp.evaluate import evaluate, write_json
+    from granp.report import write_report
+
+    run = tmp_path / "run"
+    shutil.copytree(tiny_run["out"], run)
+    write_json(evaluate("granp", tiny_run["data"], "test", run / "checkpoints" / "best.ckpt"), run / "eval_granp.json")
+    md = write_report(run, benchmark=bench)[0].read_text()
+    n_ego = read_benchmark(bench)["ego_subset"]["models"][0]["n_samples"]
+    assert "| Metric | Time | cv | slstm |" in md and " ± " in md and f"Test samples with an ego ({n_ego}," in md
+    assert "Inference (ms per 1000 samples)" in md and "benchmark.png)" in md
+    (tmp_path / "old").mkdir()
+    (tmp_path / "old" / "benchmark.json").write_text(json.dumps({"models": []}))
+    with pytest.raises(GranpError, match="schema None"):
+        write_report(run, benchmark=tmp_path / "old")
