@@ -187,8 +187,10 @@ def test_report_reads_the_benchmark(bench, tiny_run, tmp_path):
     shutil.copytree(tiny_run["out"], run)
     write_json(evaluate("granp", tiny_run["data"], "test", run / "checkpoints" / "best.ckpt"), run / "eval_granp.json")
     md = write_report(run, benchmark=bench)[0].read_text()
-    n_ego = read_benchmark(bench)["ego_subset"]["models"][0]["n_samples"]
-    assert "| Metric | Time | cv | slstm |" in md and " ± " in md and f"Test samples with an ego ({n_ego}," in md
+    summary = read_benchmark(bench)  # the earlier tests may have rerun it with fewer models
+    header = "| Metric | Time | " + " | ".join(r["model"] for r in summary["models"]) + " |"
+    n_ego = summary["ego_subset"]["models"][0]["n_samples"]
+    assert header in md and " ± " in md and f"Test samples with an ego ({n_ego}," in md
     assert "Inference (ms per 1000 samples)" in md and "benchmark.png)" in md
     (tmp_path / "old").mkdir()
     (tmp_path / "old" / "benchmark.json").write_text(json.dumps({"models": []}))
