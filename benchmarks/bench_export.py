@@ -9,9 +9,11 @@ Batches: the first test batch of each size from PREPARED (whole scenes with scen
 context, so a batch may hold a few targets fewer), or without --data random batches of
 the file's input shapes (scene context: scenes of 5 targets with 32 windows each).
 Prints per batch size the median time of --repeats calls and target samples per second.
-"torch padded" times PyTorch on what the exported graph computes: GRANP's eager forward runs
-its GAT on groups of targets by neighbour count (a data-dependent saving a traced graph cannot
-make), so it is also timed as a traced run sees it, on the whole padded batch.
+GRANP's eager forward runs its GAT on groups of targets by neighbour count, each padded to its
+own largest (a data-dependent saving a traced graph cannot make). So "onnx" is what a deployment
+runs, granp.export.OnnxPredictor: the same grouping on the caller's side, one onnxruntime call
+per group (the file's neighbour dimension is free); "onnx 1-call" is one call on the whole padded
+batch and "torch padded" PyTorch on that same padded computation.
 """
 
 from __future__ import annotations
@@ -25,12 +27,11 @@ from pathlib import Path
 from unittest import mock
 
 import numpy as np
-import onnxruntime
 import torch
 
 from granp.datasets.prepared import PreparedData
 from granp.datasets.protocol import Protocol
-from granp.export import example_batch, export_onnx
+from granp.export import OnnxPredictor, example_batch, export_onnx
 from granp.runs import load_checkpoint
 
 SHIPPED = Path(__file__).resolve().parents[1] / "checkpoints" / "granp_sim.ckpt"
@@ -71,15 +72,13 @@ def main() -> None:
         info = export_onnx(args.ckpt, path)
         print(f"export: {time.perf_counter() - t0:.1f} s, {path.stat().st_size / 1e6:.2f} MB, "
               f"max |onnx - torch| on the check batch {info['max_abs_diff']:.1e}")  # fmt: skip
-        options = onnxruntime.SessionOptions()
-        options.intra_op_num_threads, options.inter_op_num_threads = args.threads, 1
-        session = onnxruntime.InferenceSession(str(path), options, providers=["CPUExecutionProvider"])
+        predictor = OnnxPredictor(path, args.threads)
     names = info["inputs"]
     print(f"{args.ckpt}: {info['model']}, context {getattr(model.options, 'context', '-')}; {args.threads} thread(s); "
           f"batches from {args.data or 'random inputs'}")  # fmt: skip
-    print(f"{'batch':>6} {'torch ms':>9} {'padded ms':>10} {'onnx ms':>8} {'torch /s':>9} {'onnx /s':>8} {'onnx/torch':>10} "
-          f"{'onnx/padded':>11} {'max diff':>9}")  # fmt: skip
-    for size, batch in batches(model, protocol, [int(b) for b in args.batches.split(",")], args.data).items():
+    print(f"{'batch':>6} {'torch ms':>9} {'padded ms':>10} {'onnx ms':>8} {'1-call ms':>10} {'torch /s':>9} {'onnx /s':>8} "
+          f"{'onnx/torch':>10} {'1-call/padded':>13} {'max diff':>9}")  # fmt: skip
+    for batch in batches(model, protocol, [int(b) for b in args.batches.split(",")], args.data).values():
         feed = {k: batch[k].numpy() for k in names}
         n = len(batch["hist"])
         with torch.no_grad():
@@ -87,12 +86,12 @@ def main() -> None:
             t_torch = median_s(lambda: model.predict(batch), args.repeats)
             with mock.patch("torch.compiler.is_compiling", return_value=True):
                 t_padded = median_s(lambda: model.predict(batch), args.repeats)
-        got = session.run(None, feed)
-        diff = max(float(np.abs(g - w.numpy()).max()) for g, w in zip(got, (want.mean, want.sigma, want.rho)))
-        t_onnx = median_s(lambda: session.run(None, feed), args.repeats)
-        print(f"{n:>6} {t_torch * 1e3:>9.2f} {t_padded * 1e3:>10.2f} {t_onnx * 1e3:>8.2f} {n / t_torch:>9.0f} "
-              f"{n / t_onnx:>8.0f} {t_torch / t_onnx:>9.2f}x {t_padded / t_onnx:>10.2f}x {diff:>9.1e}")  # fmt: skip
-
+        got = predictor(feed)
+        diff = max(float(np.abs(got[k] - w.numpy()).max()) for k, w in zip(got, (want.mean, want.sigma, want.rho)))
+        t_onnx = median_s(lambda: predictor(feed), args.repeats)
+        t_call = median_s(lambda: predictor.session.run(None, feed), args.repeats)
+        print(f"{n:>6} {t_torch * 1e3:>9.2f} {t_padded * 1e3:>10.2f} {t_onnx * 1e3:>8.2f} {t_call * 1e3:>10.2f} "
+              f"{n / t_torch:>9.0f} {n / t_onnx:>8.0f} {t_torch / t_onnx:>9.2f}x {t_padded / t_call:>12.2f}x {diff:>9.1e}")  # fmt: skip
 
 if __name__ == "__main__":
     main()

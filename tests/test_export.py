@@ -39,6 +39,24 @@ def _onnx_vs_torch(ckpt, path, data, n=300) -> tuple[float, list[str]]:
     return max(float(np.abs(g - w.numpy()).max()) for g, w in zip(got, (pred.mean, pred.sigma, pred.rho))), names
 
 
+def _grouped_vs_torch(ckpt, path, data, n=300) -> tuple[float, list[int]]:
+    """OnnxPredictor on the first test batch of `n` targets: the largest |difference| from PyTorch and the
+    neighbour slots of each onnxruntime call it made."""
+    from granp.export import OnnxPredictor
+
+    model = load_checkpoint(ckpt).model
+    batch = next(iter(model.make_loader(model.prediction_set(PreparedData(data).split("test")), n, training=False)))
+    predictor, slots = OnnxPredictor(path), []
+    run = predictor.session.run
+    predictor.session = type("Recorder", (), {"run": lambda self, out, feed: slots.append(feed["nbr_mask"].shape[1]) or run(out, feed)})()
+    got = predictor({k: v.numpy() for k, v in batch.items() if torch.is_tensor(v)})
+    with torch.no_grad():
+        pred = model.predict(batch)
+    assert got["mean_m"].shape == (len(batch["hist"]), 25, 2)
+    assert slots[-1] == int(batch["nbr_mask"].sum(1).max())  # the last group holds the largest count
+    return max(float(np.abs(got[k] - w.numpy()).max()) for k, w in zip(got, (pred.mean, pred.sigma, pred.rho))), slots
+
+
 def test_paper_context_is_baked_in(tiny_run, tmp_path, capsys):
     ckpt, out = tiny_run["out"] / "checkpoints" / "best.ckpt", tmp_path / "paper.onnx"
     printed = _export(ckpt, out, capsys)
@@ -46,6 +64,8 @@ def test_paper_context_is_baked_in(tiny_run, tmp_path, capsys):
     diff, names = _onnx_vs_torch(ckpt, out, tiny_run["data"])
     assert names == ["hist", "nbr_hist", "nbr_mask", "adj"]  # the context set is inside the file, not an input
     assert diff <= TOLERANCE
+    diff, slots = _grouped_vs_torch(ckpt, out, tiny_run["data"])
+    assert diff <= TOLERANCE and len(slots) == 4, slots
     import onnx
 
     meta = {p.key: p.value for p in onnx.load(out).metadata_props}
@@ -58,6 +78,10 @@ def test_scene_context_as_inputs(tiny_prepared, tmp_path, capsys):
     diff, names = _onnx_vs_torch(SHIPPED, out, tiny_prepared)
     assert {"ctx_hist", "ctx_fut", "ctx_fut_mask", "ctx_mask", "scene", "point"} <= set(names)
     assert diff <= TOLERANCE
+    # The caller's grouping by neighbour count (as the eager GAT groups): 4 groups of 75, each cut to its own largest.
+    diff, slots = _grouped_vs_torch(SHIPPED, out, tiny_prepared)
+    assert diff <= TOLERANCE
+    assert len(slots) == 4 and slots == sorted(slots) and slots[0] < slots[-1], slots
 
 
 def test_a_baseline(tiny_prepared, tmp_path, capsys):

@@ -7,7 +7,8 @@ scene's windows are inputs. Inputs are the tensors of a prepared batch
 in the travel frame, metres, m/s, m/s^2, relative to each target's position at t; the
 model reads only some of them, and the file takes exactly those (INPUTS, in that order).
 Outputs: the bivariate Gaussian per future step (OUTPUTS). Every size named below
-(B, N, S, M) is free in the file.
+(B, N, S, M) is free in the file. OnnxPredictor runs a file on a prepared batch grouped by
+neighbour count, as eager PyTorch runs its GAT.
 """
 
 from __future__ import annotations
@@ -186,6 +187,73 @@ def export_onnx(ckpt: str | Path, out: str | Path) -> dict:
         if not diff <= 1e-4:
             raise GranpError(f"{ckpt}: the ONNX model differs from PyTorch by {diff:.2g} on a check batch; nothing written")
     return {"out": str(out), "model": kind, "inputs": names, "outputs": list(OUTPUTS), "max_abs_diff": diff}
+
+
+def session(path, threads: int = 1):
+    """An onnxruntime CPU session for an exported file: every graph optimisation, `threads` intra-op threads
+    (match PyTorch's), operators run one after another (the graph has little to run side by side)."""
+    import onnxruntime
+
+    options = onnxruntime.SessionOptions()
+    options.graph_optimization_level = onnxruntime.GraphOptimizationLevel.ORT_ENABLE_ALL
+    options.execution_mode = onnxruntime.ExecutionMode.ORT_SEQUENTIAL
+    options.intra_op_num_threads, options.inter_op_num_threads = threads, 1
+    return onnxruntime.InferenceSession(str(path), options, providers=["CPUExecutionProvider"])
+
+
+class OnnxPredictor:
+    """Runs an exported file on a prepared batch grouped as eager GRANP groups its GAT: targets sorted by
+    neighbour count in groups (as many as RecurrentGraphEmbedding makes), one onnxruntime call per group with
+    the neighbour slots cut to the group's own largest count and, with scene context, the scenes to the
+    group's own; the outputs are put back in the batch's order (each target's prediction does not depend
+    on the other targets of the call, so the grouping changes only the time). Why: the traced graph cannot
+    group (the counts are data), and one call pads every target's graph to the batch's slots (GAT cost V^2).
+    `predictor(batch)` -> {"mean_m", "sigma_m", "rho"} as numpy arrays over the batch's targets."""
+
+    def __init__(self, path, threads: int = 1):
+        self.session = session(path, threads)
+        self.names = [i.name for i in self.session.get_inputs()]
+
+    def __call__(self, batch: dict) -> dict:
+        import numpy as np
+
+        from granp.models.embedding import GAT_GROUP_MIN, GAT_GROUPS
+
+        feed = {n: np.asarray(batch[n]) for n in self.names}
+        counts = feed["nbr_mask"].sum(1)
+        groups = max(1, min(GAT_GROUPS, len(counts) // GAT_GROUP_MIN))
+        # By target, not by scene: a scene split across groups has its windows encoded in each, but measured
+        # (bench_export.py, 64-512 targets) whole-scene groups pad so much more that they were not faster.
+        split = np.array_split(np.argsort(counts, kind="stable"), groups)
+        parts = [self._run(feed, group) for group in split]
+        out = {}
+        for k, name in enumerate(OUTPUTS):
+            out[name] = np.empty((len(counts), *parts[0][k].shape[1:]), parts[0][k].dtype)
+            for group, part in zip(split, parts):
+                out[name][group] = part[k]
+        return out
+
+    def _run(self, feed: dict, group):
+        import numpy as np
+
+        n = max(1, int(feed["nbr_mask"][group].sum(1).max()))  # the file's neighbour dimension is at least 1
+        cut = {}
+        for name, value in feed.items():
+            shape = INPUTS[name][0]
+            if shape[0] == "B":
+                value = value[group]
+            if "N" in shape:
+                value = value[(slice(None),) * shape.index("N") + (slice(0, n),)]
+            if "N+1" in shape:
+                value = value[..., : n + 1, : n + 1]
+            cut[name] = value
+        if "scene" in cut:  # only the group's scenes: the file encodes every scene it is given
+            used, inverse = np.unique(cut["scene"], return_inverse=True)
+            cut["scene"] = inverse.astype(np.int64)
+            for name in cut:
+                if INPUTS[name][0][0] == "S":
+                    cut[name] = feed[name][used]
+        return self.session.run(None, cut)
 
 
 def max_difference(path, net, batch: dict, names: list[str], onnxruntime) -> float:
