@@ -1,4 +1,4 @@
-"""Progress bars: on stderr only when it is a terminal and not --quiet; one line per finished benchmark model."""
+"""Progress bars: on stderr only when it is a terminal and not --quiet; one line per finished benchmark run (model and seed)."""
 
 import io
 import sys
@@ -41,7 +41,7 @@ def test_prepare_bar_on_a_terminal_off_with_quiet_or_a_pipe(highd, tmp_path, cap
     assert capsys.readouterr().err == ""  # not a terminal: no bar
 
 
-def test_evaluate_bar_over_batches_and_benchmark_line_per_model(tiny_prepared, tmp_path, capsys, monkeypatch):
+def test_evaluate_bar_over_batches_and_benchmark_line_per_run(tiny_prepared, tmp_path, capsys, monkeypatch):
     term = _Terminal()
     monkeypatch.setattr(sys, "stderr", term)
     assert main(["evaluate", "--model", "cv", "--data", str(tiny_prepared)]) == 0
@@ -49,9 +49,9 @@ def test_evaluate_bar_over_batches_and_benchmark_line_per_model(tiny_prepared, t
     capsys.readouterr()
     assert main(["benchmark", "--data", str(tiny_prepared), "--models", "cv", "--out", str(tmp_path / "b")]) == 0
     assert "benchmark:" in term.getvalue() and "/1 [" in term.getvalue()
-    lines = [line for line in capsys.readouterr().out.splitlines() if line.startswith("cv: RMSE")]
+    lines = [line for line in capsys.readouterr().out.splitlines() if line.startswith("cv, seed 0: RMSE")]
     import json
 
     r = json.loads((tmp_path / "b" / "benchmark.json").read_text())["models"][0]
-    assert lines == [f"cv: RMSE {r['rmse_m'][-1]:.2f} m, NLL {r['nll_nats_m'][-1]:.2f} nats, 95 % coverage "
+    assert lines == [f"cv, seed 0: RMSE {r['rmse_m'][-1]:.2f} m, NLL {r['nll_nats_m'][-1]:.2f} nats, 95 % coverage "
                      f"{r['coverage95'][-1]:.3f} at 5 s ({r['n_samples']} test samples)"]  # fmt: skip
