@@ -6,7 +6,7 @@ GRANP := $(VENV)/bin/granp
 DEMO := runs/demo
 DEMO_MINUTES ?= 6
 
-.PHONY: install demo test bench clean
+.PHONY: install demo test bench lint clean
 
 install: $(STAMP)
 
@@ -37,3 +37,9 @@ bench: install
 
 clean:
 	rm -rf $(VENV) runs
+
+# The formatter and linter the tree is kept clean with (configuration in pyproject.toml).
+lint: install
+	$(VENV)/bin/pip install --quiet -c constraints.txt ruff
+	$(VENV)/bin/ruff check src tests benchmarks
+	$(VENV)/bin/ruff format --check src tests benchmarks

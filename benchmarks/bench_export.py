@@ -83,15 +83,16 @@ def main() -> None:
         n = len(batch["hist"])
         with torch.no_grad():
             want = model.predict(batch)
-            t_torch = median_s(lambda: model.predict(batch), args.repeats)
+            t_torch = median_s(lambda b=batch: model.predict(b), args.repeats)
             with mock.patch("torch.compiler.is_compiling", return_value=True):
-                t_padded = median_s(lambda: model.predict(batch), args.repeats)
+                t_padded = median_s(lambda b=batch: model.predict(b), args.repeats)
         got = predictor(feed)
         diff = max(float(np.abs(got[k] - w.numpy()).max()) for k, w in zip(got, (want.mean, want.sigma, want.rho)))
-        t_onnx = median_s(lambda: predictor(feed), args.repeats)
-        t_call = median_s(lambda: predictor.session.run(None, feed), args.repeats)
+        t_onnx = median_s(lambda f=feed: predictor(f), args.repeats)
+        t_call = median_s(lambda f=feed: predictor.session.run(None, f), args.repeats)
         print(f"{n:>6} {t_torch * 1e3:>9.2f} {t_padded * 1e3:>10.2f} {t_onnx * 1e3:>8.2f} {t_call * 1e3:>10.2f} "
               f"{n / t_torch:>9.0f} {n / t_onnx:>8.0f} {t_torch / t_onnx:>9.2f}x {t_padded / t_call:>12.2f}x {diff:>9.1e}")  # fmt: skip
+
 
 if __name__ == "__main__":
     main()

@@ -41,7 +41,9 @@ def main() -> None:
     args = ap.parse_args()
     cfg = TrainConfig(options={"hidden": args.hidden, "heads": args.heads, "context": args.context})
     opts = GranpOptions(**cfg.options)
-    print(f"torch {torch.__version__}, {torch.get_num_threads()} threads, hidden {opts.hidden}, heads {opts.heads}, context {opts.context}")
+    print(
+        f"torch {torch.__version__}, {torch.get_num_threads()} threads, hidden {opts.hidden}, heads {opts.heads}, context {opts.context}"
+    )
 
     data = PreparedData(args.data)
     train, test = data.split("train"), data.split("test")
@@ -67,8 +69,10 @@ def main() -> None:
     for b in batches[3:]:
         step(b)
     dt, cpu = time.perf_counter() - t0, time.process_time() - c0
-    print(f"training: {n_targets / dt:.0f} target samples/s ({1000 * dt / args.steps:.1f} ms per step); "
-          f"{n_targets / cpu:.0f} per CPU second")
+    print(
+        f"training: {n_targets / dt:.0f} target samples/s ({1000 * dt / args.steps:.1f} ms per step); "
+        f"{n_targets / cpu:.0f} per CPU second"
+    )
 
     if args.profile:
         from torch.profiler import ProfilerActivity, profile
@@ -93,7 +97,11 @@ def main() -> None:
     for b in test_batches:
         model.predict(b)
     dt, cpu = time.perf_counter() - t0, time.process_time() - c0
-    what = "each batch's scene windows encoded once per scene" if opts.context == "scene" else f"context of {opts.eval_context_size} encoded once"
+    what = (
+        "each batch's scene windows encoded once per scene"
+        if opts.context == "scene"
+        else f"context of {opts.eval_context_size} encoded once"
+    )
     print(f"inference: {n / dt:.0f} samples/s (batch 512, {what}); {n / cpu:.0f} per CPU second")
 
     if opts.context == "scene":
@@ -112,8 +120,10 @@ def main() -> None:
         model.predict(one)
         times.append(time.perf_counter() - t0)
         cpus.append(time.process_time() - c0)
-    print(f"latency, one scene ({scene}): {1000 * np.median(times):.2f} ms median, {1000 * np.percentile(times, 95):.2f} ms p95; "
-          f"{1000 * np.median(cpus):.2f} CPU ms median")
+    print(
+        f"latency, one scene ({scene}): {1000 * np.median(times):.2f} ms median, {1000 * np.percentile(times, 95):.2f} ms p95; "
+        f"{1000 * np.median(cpus):.2f} CPU ms median"
+    )
 
 
 if __name__ == "__main__":

@@ -59,7 +59,7 @@ def child(inputs: list[Path], out: Path) -> None:
 
     t0, c0 = time.perf_counter(), _cpu_s()
     record = convert_ngsim(inputs, out / "highd", log=lambda *_: None)
-    t1, c1 = time.perf_counter(), _cpu_s()
+    t1 = time.perf_counter()
     convert_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     summary = prepare(out / "highd", out / "prep", log=lambda *_: None)
     t2, c2 = time.perf_counter(), _cpu_s()
@@ -90,11 +90,30 @@ def main() -> None:
         if sim is None:
             sim = work / "sim"
             subprocess.run(
-                [sys.executable, "-m", "granp.cli", "simulate", "--out", str(sim), "--recordings", "4", "--minutes", "20",
-                 "--flow", "3200", "--seed", "0", "--workers", "1", "--quiet"],  # fmt: skip
+                [
+                    sys.executable,
+                    "-m",
+                    "granp.cli",
+                    "simulate",
+                    "--out",
+                    str(sim),
+                    "--recordings",
+                    "4",
+                    "--minutes",
+                    "20",
+                    "--flow",
+                    "3200",
+                    "--seed",
+                    "0",
+                    "--workers",
+                    "1",
+                    "--quiet",
+                ],  # fmt: skip
                 check=True,
             )
-        res = subprocess.run([sys.executable, __file__, "--write", str(sim), str(work)], check=True, capture_output=True, text=True)
+        res = subprocess.run(
+            [sys.executable, __file__, "--write", str(sim), str(work)], check=True, capture_output=True, text=True
+        )
         inputs = {k: [Path(p) for p in v] for k, v in json.loads(res.stdout.strip().splitlines()[-1]).items()}
         for layout in ("raw", "csv") if args.layout == "both" else (args.layout,):
             out = work / f"out_{layout}"
@@ -113,9 +132,13 @@ def main() -> None:
             est = NGSIM_ROWS / m["rows"] * total
             verdict = "within" if est <= TARGET_S else "OVER"
             cpu_est = NGSIM_ROWS / m["rows"] * m["cpu_s"]
-            print(f"  CPU time {m['cpu_s']:.1f} s (the wall time of an otherwise idle core; wall above CPU means a busy machine)")
-            print(f"  full NGSIM US-101 + I-80 (~{NGSIM_ROWS / 1e6:.0f} M rows): about {est / 60:.1f} min wall as measured, "
-                  f"{cpu_est / 60:.1f} min of CPU ({verdict} the 5-minute target as measured)")
+            print(
+                f"  CPU time {m['cpu_s']:.1f} s (the wall time of an otherwise idle core; wall above CPU means a busy machine)"
+            )
+            print(
+                f"  full NGSIM US-101 + I-80 (~{NGSIM_ROWS / 1e6:.0f} M rows): about {est / 60:.1f} min wall as measured, "
+                f"{cpu_est / 60:.1f} min of CPU ({verdict} the 5-minute target as measured)"
+            )
     finally:
         shutil.rmtree(work, ignore_errors=True)
 

@@ -50,21 +50,41 @@ def main() -> None:
         if highd is None:
             highd = work / "highd"
             subprocess.run(
-                [sys.executable, "-m", "granp.cli", "simulate", "--out", str(highd), "--minutes", "15",
-                 "--seed", "0", "--flow", "3000", "--quiet"],  # fmt: skip
+                [
+                    sys.executable,
+                    "-m",
+                    "granp.cli",
+                    "simulate",
+                    "--out",
+                    str(highd),
+                    "--minutes",
+                    "15",
+                    "--seed",
+                    "0",
+                    "--flow",
+                    "3000",
+                    "--quiet",
+                ],  # fmt: skip
                 check=True,
             )
         out = work / "prep"
         res = subprocess.run(
-            [sys.executable, __file__, "--highd", str(highd), "--child", str(out)], check=True, capture_output=True, text=True
+            [sys.executable, __file__, "--highd", str(highd), "--child", str(out)],
+            check=True,
+            capture_output=True,
+            text=True,
         )
         m = json.loads(res.stdout.strip().splitlines()[-1])
         summary = json.loads((out / "summary.json").read_text())
         rows = summary["inputs"][0]["tracks_rows"]
         csv_bytes = summary["inputs"][0]["tracks_bytes"]
         prepared = _dir_bytes(out)
-        print(f"prepare: {rows} rows in {m['seconds']:.2f} s ({rows / m['seconds']:.0f} rows/s), peak memory {m['peak_mb']:.0f} MB")
-        print(f"size: prepared {prepared / 1e6:.1f} MB vs tracks CSV {csv_bytes / 1e6:.1f} MB (ratio {prepared / csv_bytes:.2f})")
+        print(
+            f"prepare: {rows} rows in {m['seconds']:.2f} s ({rows / m['seconds']:.0f} rows/s), peak memory {m['peak_mb']:.0f} MB"
+        )
+        print(
+            f"size: prepared {prepared / 1e6:.1f} MB vs tracks CSV {csv_bytes / 1e6:.1f} MB (ratio {prepared / csv_bytes:.2f})"
+        )
         est = HIGHD_ROWS / rows * m["seconds"]
         print(f"full highD (~{HIGHD_ROWS / 1e6:.0f} M rows), one process: about {est / 60:.1f} min (linear in rows)")
 

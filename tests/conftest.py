@@ -190,7 +190,18 @@ def tiny_run(tiny_prepared, tmp_path_factory):
     cfg = root / "tiny.yaml"
     cfg.write_text(yaml.safe_dump(TINY_CONFIG))
     out = root / "run"
-    argv = ["train", "--data", str(tiny_prepared), "--out", str(out), "--config", str(cfg), "--max-epochs", "1", "--quiet"]
+    argv = [
+        "train",
+        "--data",
+        str(tiny_prepared),
+        "--out",
+        str(out),
+        "--config",
+        str(cfg),
+        "--max-epochs",
+        "1",
+        "--quiet",
+    ]
     assert main(argv) == 0
     return {"out": out, "cfg": cfg, "data": tiny_prepared}
 

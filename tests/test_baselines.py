@@ -6,14 +6,13 @@ import torch
 from scipy.stats import multivariate_normal
 
 from conftest import TINY_MODEL_OPTIONS as TINY
-
 from granp.config import TrainConfig
 from granp.datasets.prepared import PreparedData
 from granp.distributions import BivariateGaussian, GaussianMixture
 from granp.evaluate import evaluate
-from granp.runs import load_checkpoint
 from granp.layers.social_pooling import CELL_LENGTH_M, lane_grid_index, social_tensor
 from granp.models.registry import build_model, model_class
+from granp.runs import load_checkpoint
 from granp.training.train import train
 
 BASELINES = ["slstm", "slstm_ar", "cslstm", "nlslstm", "sgan"]
@@ -208,7 +207,22 @@ def test_report_and_plots_serve_a_baseline_run_or_refuse_in_one_line(trained, ti
     assert main(["plot", "attention", "--ckpt", str(ckpt), "--data", data, "--out", str(tmp_path / "fig")]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and f"{ckpt}: a slstm checkpoint; this command needs a model with attention" in err[0]
-    assert main(["evaluate", "--model", "slstm", "--ckpt", str(ckpt), "--data", data, "--json", str(run / "eval_slstm.json")]) == 0
+    assert (
+        main(
+            [
+                "evaluate",
+                "--model",
+                "slstm",
+                "--ckpt",
+                str(ckpt),
+                "--data",
+                data,
+                "--json",
+                str(run / "eval_slstm.json"),
+            ]
+        )
+        == 0
+    )
     assert main(["report", "--run", str(run)]) == 0
     md = (run / "report.md").read_text()
     assert "SLSTM has no graph attention to draw." in md and "uncertainty_lane-change" in md

@@ -9,7 +9,19 @@ from granp.benchmark import CONFIG_ENV, SCHEMA, aggregate, format_markdown, mode
 from granp.cli import main
 from granp.errors import GranpError
 
-TINY_SLSTM = {"model": "slstm", "batch_size": 64, "max_epochs": 1, "options": {"encoder_size": 8, "decoder_size": 16, "input_embedding": 8, "dyn_embedding": 8, "social_fc": 8, "pretrain_epochs": 0}}
+TINY_SLSTM = {
+    "model": "slstm",
+    "batch_size": 64,
+    "max_epochs": 1,
+    "options": {
+        "encoder_size": 8,
+        "decoder_size": 16,
+        "input_embedding": 8,
+        "dyn_embedding": 8,
+        "social_fc": 8,
+        "pretrain_epochs": 0,
+    },
+}
 BUDGET = {"max_steps": 3, "patience": 2, "val_every_n_samples": 128}
 BUDGET_ARGS = ["--max-steps", "3", "--patience", "2", "--val-every", "128", "--max-samples", "1000000"]
 
@@ -36,9 +48,20 @@ def test_config_lookup_budget_and_overrides(tiny_configs, monkeypatch, tmp_path)
     cfg, path = model_config("slstm", 3, BUDGET, tiny_configs)
     assert path == tiny_configs / "slstm.yaml" and cfg.options["decoder_size"] == 16 and cfg.seed == 3
     # The benchmark's budget, not the file's epochs: the same for every model.
-    assert (cfg.max_steps, cfg.patience, cfg.val_every_n_samples, cfg.max_epochs, cfg.max_samples) == (3, 2, 128, None, None)
+    assert (cfg.max_steps, cfg.patience, cfg.val_every_n_samples, cfg.max_epochs, cfg.max_samples) == (
+        3,
+        2,
+        128,
+        None,
+        None,
+    )
     cfg, path = model_config("cslstm", 0, BUDGET, overrides={"options": {"pretrain_epochs": 1}, "lr": 0.002})
-    assert path.name == "cslstm.yaml" and cfg.lr == 0.002 and cfg.options["pretrain_epochs"] == 1 and cfg.max_epochs is None
+    assert (
+        path.name == "cslstm.yaml"
+        and cfg.lr == 0.002
+        and cfg.options["pretrain_epochs"] == 1
+        and cfg.max_epochs is None
+    )
     monkeypatch.setenv(CONFIG_ENV, str(tiny_configs))
     assert model_config("slstm", 0, BUDGET)[1] == tiny_configs / "slstm.yaml"
     cfg, path = model_config("granp", 0, BUDGET)  # no file: TrainConfig's defaults
@@ -65,7 +88,11 @@ def test_benchmark_json_means_and_stds_over_seeds(bench):
     summary = read_benchmark(bench)
     assert summary["schema"] == SCHEMA and summary["seeds"] == [0, 1]
     assert summary["budget"]["max_steps"] == 3 and summary["budget"]["max_epochs"] is None
-    assert [r["model"] for r in summary["models"]] == [r["model"] for r in summary["ego_subset"]["models"]] == ["cv", "slstm"]
+    assert (
+        [r["model"] for r in summary["models"]]
+        == [r["model"] for r in summary["ego_subset"]["models"]]
+        == ["cv", "slstm"]
+    )
     slstm = summary["models"][1]
     per_seed = np.array([run["evaluation"]["rmse_m"] for run in slstm["runs"]])
     assert [run["seed"] for run in slstm["runs"]] == [0, 1]
@@ -80,7 +107,9 @@ def test_benchmark_json_means_and_stds_over_seeds(bench):
     assert summary["models"][0]["rmse_m_std"] == [0.0] * 5  # constant velocity has nothing random
     md = (bench / "benchmark.md").read_text()
     assert "| Metric | Time | cv | slstm |" in md and " ± " in md and f"({n_ego} samples" in md
-    assert "| Optimiser steps |  | — | 3 |" in md and "| Stopped by |  | — | max_steps |" in md  # the same for both seeds
+    assert (
+        "| Optimiser steps |  | — | 3 |" in md and "| Stopped by |  | — | max_steps |" in md
+    )  # the same for both seeds
     for label in ("RMSE (m)", "NLL (nats, m)", "95 % coverage", "Inference (ms per 1000 samples)"):
         assert label in md
     assert (bench / "benchmark.png").stat().st_size > 10_000 and (bench / "benchmark.svg").exists()
@@ -92,10 +121,23 @@ def test_benchmark_json_means_and_stds_over_seeds(bench):
 
 def test_benchmark_reuses_resumes_and_redoes_only_what_changed(bench, tiny_prepared, tiny_configs, monkeypatch, capsys):
     seed0, seed1 = bench / "runs" / "slstm" / "seed0", bench / "runs" / "slstm" / "seed1"
-    before = {p: p.stat().st_mtime_ns for p in (seed0 / "checkpoints" / "best.ckpt", seed0 / "benchmark_eval_test.json")}
+    before = {
+        p: p.stat().st_mtime_ns for p in (seed0 / "checkpoints" / "best.ckpt", seed0 / "benchmark_eval_test.json")
+    }
     first = read_benchmark(bench)["models"][1]["rmse_m"]
     monkeypatch.setenv(CONFIG_ENV, str(tiny_configs))
-    argv = ["benchmark", "--data", str(tiny_prepared), "--models", "slstm", "--out", str(bench), "--seeds", "0,1", "--quiet"]
+    argv = [
+        "benchmark",
+        "--data",
+        str(tiny_prepared),
+        "--models",
+        "slstm",
+        "--out",
+        str(bench),
+        "--seeds",
+        "0,1",
+        "--quiet",
+    ]
     # An interrupted benchmark: seed 1's run never finished; it resumes from its checkpoint.
     info = json.loads((seed1 / "run.json").read_text())
     (seed1 / "run.json").write_text(json.dumps({**info, "finished": False}))
@@ -155,7 +197,9 @@ def _evaluation(model, base, **extra):
 
 
 def _entry(model, *evaluations):
-    return aggregate(model, [{"seed": s, "run": None, "checkpoint": None, "evaluation": e} for s, e in enumerate(evaluations)])
+    return aggregate(
+        model, [{"seed": s, "run": None, "checkpoint": None, "evaluation": e} for s, e in enumerate(evaluations)]
+    )
 
 
 def test_markdown_marks_best_dashes_what_a_model_lacks_and_never_invents_figures():

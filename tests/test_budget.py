@@ -3,17 +3,19 @@
 import json
 
 import pytest
+from tests.conftest import TINY_MODEL_OPTIONS
 
 from granp.config import TrainConfig
 from granp.errors import GranpError
 from granp.training.train import train
-from tests.conftest import TINY_MODEL_OPTIONS
 
 pytestmark = pytest.mark.usefixtures("one_thread")
 
 
 def _cfg(**budget):
-    return TrainConfig(model="slstm", batch_size=32, options=TINY_MODEL_OPTIONS["slstm"], checkpoint_every_n_steps=1, **budget)
+    return TrainConfig(
+        model="slstm", batch_size=32, options=TINY_MODEL_OPTIONS["slstm"], checkpoint_every_n_steps=1, **budget
+    )
 
 
 def _used(run):
@@ -24,7 +26,9 @@ def test_samples_seen_stop_the_run_and_travel_in_the_checkpoint(tiny_prepared, t
     run = tmp_path / "run"
     train(tiny_prepared, run, _cfg(max_samples=100), progress=False)
     used = _used(run)
-    assert used["steps"] == 4 and used["samples_seen"] == 128 and used["stopped_by"] == "max_samples"  # first step reaching 100
+    assert (
+        used["steps"] == 4 and used["samples_seen"] == 128 and used["stopped_by"] == "max_samples"
+    )  # first step reaching 100
     assert 0 < used["epochs"] < 1
     # Resumed with a larger budget: the count goes on from the checkpoint instead of starting again.
     train(tiny_prepared, run, _cfg(max_samples=200), resume=True, progress=False)
@@ -36,7 +40,9 @@ def test_early_stopping_counts_validation_checks_without_improvement(tiny_prepar
     cfg = _cfg(lr=1e-30, max_steps=50, patience=2, val_every_n_samples=64)
     train(tiny_prepared, tmp_path / "run", cfg, progress=False)
     used = _used(tmp_path / "run")
-    assert used["stopped_by"] == "early_stopping" and used["steps"] == 6  # checks at 2, 4, 6 batches: best, then 2 without
+    assert (
+        used["stopped_by"] == "early_stopping" and used["steps"] == 6
+    )  # checks at 2, 4, 6 batches: best, then 2 without
     metrics = (tmp_path / "run" / "logs" / "version_0" / "metrics.csv").read_text().splitlines()
     header = metrics[0].split(",")
     checks = [row.split(",") for row in metrics[1:] if row.split(",")[header.index("val_nll_nats_m")]]
@@ -49,4 +55,9 @@ def test_budget_options_are_checked():
         with pytest.raises(GranpError, match=f"option '{key}': must be {need}"):
             TrainConfig(**{key: value})
     assert TrainConfig(max_epochs=None, max_samples=10).budget == {
-        "max_epochs": None, "max_steps": None, "max_samples": 10, "max_minutes": None, "patience": None}
+        "max_epochs": None,
+        "max_steps": None,
+        "max_samples": 10,
+        "max_minutes": None,
+        "patience": None,
+    }

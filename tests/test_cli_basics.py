@@ -49,4 +49,7 @@ def test_every_command_is_wired_from_its_module_and_help_pages_print_single_perc
 
 def test_help_loads_no_torch():
     code = "import sys; from granp.cli import build_parser; build_parser().format_help(); print('torch' in sys.modules)"
-    assert subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.strip() == "False"
+    assert (
+        subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.strip()
+        == "False"
+    )

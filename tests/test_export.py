@@ -9,7 +9,6 @@ import pytest
 import torch
 
 from conftest import TINY_MODEL_OPTIONS
-
 from granp.cli import main
 from granp.config import TrainConfig
 from granp.datasets.prepared import PreparedData
@@ -48,7 +47,9 @@ def _grouped_vs_torch(ckpt, path, data, n=300) -> tuple[float, list[int]]:
     batch = next(iter(model.make_loader(model.prediction_set(PreparedData(data).split("test")), n, training=False)))
     predictor, slots = OnnxPredictor(path), []
     run = predictor.session.run
-    predictor.session = type("Recorder", (), {"run": lambda self, out, feed: slots.append(feed["nbr_mask"].shape[1]) or run(out, feed)})()
+    predictor.session = type(
+        "Recorder", (), {"run": lambda self, out, feed: slots.append(feed["nbr_mask"].shape[1]) or run(out, feed)}
+    )()
     got = predictor({k: v.numpy() for k, v in batch.items() if torch.is_tensor(v)})
     with torch.no_grad():
         pred = model.predict(batch)

@@ -23,9 +23,16 @@ def test_trainer_options_pass_through_and_are_recorded(tiny_prepared, tiny_run, 
             "--accelerator", "cpu", "--devices", "1", "--precision", "32", "--no-deterministic", "--quiet"]  # fmt: skip
     assert main(argv) == 0
     saved = yaml.safe_load((out / "config.yaml").read_text())
-    assert (saved["accelerator"], saved["devices"], saved["precision"], saved["deterministic"]) == ("cpu", 1, "32", False)
+    assert (saved["accelerator"], saved["devices"], saved["precision"], saved["deterministic"]) == (
+        "cpu",
+        1,
+        "32",
+        False,
+    )
     assert (saved["strategy"], saved["num_workers"], saved["logger"]) == ("auto", 0, "csv")
-    assert list((out / "logs").glob("version_*/hparams.yaml")) and not list(out.rglob("events.out.tfevents*"))  # CSV logs
+    assert list((out / "logs").glob("version_*/hparams.yaml")) and not list(
+        out.rglob("events.out.tfevents*")
+    )  # CSV logs
 
 
 def test_trainer_section_of_the_yaml(tmp_path):
@@ -33,7 +40,13 @@ def test_trainer_section_of_the_yaml(tmp_path):
     path.write_text(yaml.safe_dump({"lr": 1e-3, "trainer": {"accelerator": "cpu", "devices": "0,1", "strategy": "ddp",
                                                             "precision": "bf16-mixed", "num_workers": 2}}))  # fmt: skip
     cfg = TrainConfig.load(path, devices="2")  # the command line overrides the file
-    assert (cfg.accelerator, cfg.devices, cfg.strategy, cfg.precision, cfg.num_workers) == ("cpu", 2, "ddp", "bf16-mixed", 2)
+    assert (cfg.accelerator, cfg.devices, cfg.strategy, cfg.precision, cfg.num_workers) == (
+        "cpu",
+        2,
+        "ddp",
+        "bf16-mixed",
+        2,
+    )
     assert TrainConfig.load(path).devices == "0,1"
     assert TrainConfig().deterministic is True and TrainConfig().precision == "32-true"  # today's CPU behaviour
     for bad, msg in (
@@ -108,7 +121,9 @@ def test_evaluate_and_predictor_on_a_chosen_device(tiny_run, tmp_path, capsys):
         _one_line_error(capsys, "device 'cuda'", "no CUDA GPU")
 
 
-def test_tensorboard_logger_or_one_line_when_the_extra_is_missing(tiny_prepared, tiny_run, tmp_path, capsys, monkeypatch):
+def test_tensorboard_logger_or_one_line_when_the_extra_is_missing(
+    tiny_prepared, tiny_run, tmp_path, capsys, monkeypatch
+):
     import importlib.util
 
     argv = ["train", "--data", str(tiny_prepared), "--config", str(tiny_run["cfg"]), "--max-steps", "2", "--quiet",

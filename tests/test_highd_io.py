@@ -5,11 +5,10 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from conftest import handmade_recording
 from granp.cli import main
 from granp.datasets.highd import TRACKS_COLUMNS, read_recording, read_recordings, recording_paths, write_recording
 from granp.errors import GranpError
-
-from conftest import handmade_recording
 
 
 def _tables_equal(a, b):
@@ -86,14 +85,42 @@ CASES = [
     ("tracks", _set("xVelocity", 4, "-inf"), "01_tracks.csv: line 6, column 'xVelocity': non-finite value '-inf'"),
     ("tracks", _set("y", 7, "nan"), "01_tracks.csv: line 9, column 'y': non-finite value 'nan'"),
     ("tracksMeta", _set("width", 1, "NaN"), "01_tracksMeta.csv: line 3, column 'width': non-finite value 'NaN'"),
-    ("recordingMeta", _set("upperLaneMarkings", 0, "8.5;12.25;inf"), "01_recordingMeta.csv: line 2, column 'upperLaneMarkings': non-finite value 'inf'"),
-    ("tracks", lambda t: t.drop(index=[50]).reset_index(drop=True), "01_tracks.csv: line 52, column 'frame': vehicle 1 jumps from frame 50 to 52"),
-    ("tracksMeta", _set("drivingDirection", 2, "3"), "01_tracksMeta.csv: line 4, column 'drivingDirection': unknown value 3"),
-    ("tracksMeta", _set("numFrames", 0, "99"), "01_tracksMeta.csv: line 2, column 'numFrames': says 99 for vehicle 1, but 01_tracks.csv has 100"),
-    ("tracksMeta", lambda t: t.drop(index=[4]), "01_tracksMeta.csv: vehicle 5 appears in 01_tracks.csv but has no row here"),
-    ("recordingMeta", _set("numVehicles", 0, "7"), "01_recordingMeta.csv: line 2, column 'numVehicles': says 7, but 01_tracksMeta.csv lists 5"),
+    (
+        "recordingMeta",
+        _set("upperLaneMarkings", 0, "8.5;12.25;inf"),
+        "01_recordingMeta.csv: line 2, column 'upperLaneMarkings': non-finite value 'inf'",
+    ),
+    (
+        "tracks",
+        lambda t: t.drop(index=[50]).reset_index(drop=True),
+        "01_tracks.csv: line 52, column 'frame': vehicle 1 jumps from frame 50 to 52",
+    ),
+    (
+        "tracksMeta",
+        _set("drivingDirection", 2, "3"),
+        "01_tracksMeta.csv: line 4, column 'drivingDirection': unknown value 3",
+    ),
+    (
+        "tracksMeta",
+        _set("numFrames", 0, "99"),
+        "01_tracksMeta.csv: line 2, column 'numFrames': says 99 for vehicle 1, but 01_tracks.csv has 100",
+    ),
+    (
+        "tracksMeta",
+        lambda t: t.drop(index=[4]),
+        "01_tracksMeta.csv: vehicle 5 appears in 01_tracks.csv but has no row here",
+    ),
+    (
+        "recordingMeta",
+        _set("numVehicles", 0, "7"),
+        "01_recordingMeta.csv: line 2, column 'numVehicles': says 7, but 01_tracksMeta.csv lists 5",
+    ),
     ("recordingMeta", _set("frameRate", 0, "0"), "01_recordingMeta.csv: line 2, column 'frameRate': must be positive"),
-    ("recordingMeta", _set("lowerLaneMarkings", 0, "1;x"), "01_recordingMeta.csv: line 2, column 'lowerLaneMarkings': expected ';'-separated numbers"),
+    (
+        "recordingMeta",
+        _set("lowerLaneMarkings", 0, "1;x"),
+        "01_recordingMeta.csv: line 2, column 'lowerLaneMarkings': expected ';'-separated numbers",
+    ),
 ]
 
 
@@ -108,9 +135,7 @@ def test_validation_errors_name_file_row_and_problem(tmp_path, recording, kind, 
 
 def test_cli_reports_bad_input_on_one_line_with_status_2(tmp_path, recording):
     _corrupt(tmp_path, recording, "tracks", _set("y", 3, "1.2.3"))
-    proc = subprocess.run(
-        [sys.executable, "-m", "granp.cli", "inspect", str(tmp_path)], capture_output=True, text=True
-    )
+    proc = subprocess.run([sys.executable, "-m", "granp.cli", "inspect", str(tmp_path)], capture_output=True, text=True)
     assert proc.returncode == 2
     assert proc.stdout == ""
     lines = proc.stderr.strip().splitlines()

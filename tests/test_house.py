@@ -38,7 +38,7 @@ def _cycle(graph: dict[str, set[str]]) -> list[str] | None:
         state[v] = 1
         for w in sorted(graph[v]):
             if state.get(w) == 1:
-                return path[path.index(w):] + [w] if w in path else [v, w]
+                return path[path.index(w) :] + [w] if w in path else [v, w]
             if w not in state and (found := visit(w, path + [w])):
                 return found
         state[v] = 2

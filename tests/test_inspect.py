@@ -2,11 +2,10 @@ import json
 
 import pytest
 
+from conftest import handmade_recording
 from granp.cli import main
 from granp.datasets.highd import write_recording
 from granp.datasets.inspect import recording_stats
-
-from conftest import handmade_recording
 
 
 def test_inspect_json_known_answers(tmp_path, capsys):

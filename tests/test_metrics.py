@@ -52,7 +52,11 @@ def test_rmse_nll_coverage_per_sample_and_per_agent():
     # Three samples, unit Gaussians centred at zero; errors only along lon.
     err = torch.zeros(3, 25, 2, dtype=torch.float64)
     err[0, :, 1], err[1, :, 1], err[2, :, 1] = 1.0, 3.0, 0.0
-    g = BivariateGaussian(torch.zeros(3, 25, 2, dtype=torch.float64), torch.ones(3, 25, 2, dtype=torch.float64), torch.zeros(3, 25, dtype=torch.float64))
+    g = BivariateGaussian(
+        torch.zeros(3, 25, 2, dtype=torch.float64),
+        torch.ones(3, 25, 2, dtype=torch.float64),
+        torch.zeros(3, 25, dtype=torch.float64),
+    )
     m = TrajectoryMetrics()
     # Samples 0 and 1 are the same agent (recording 1, vehicle 7); sample 2 is another.
     m.update(g, err, _batch([1, 1, 1], [7, 7, 8], [0, 1, 0]))

@@ -51,7 +51,12 @@ def test_cv_is_exact_for_constant_velocity():
 
 
 def _model(data, **kw):
-    model = build_model("granp", GranpOptions(hidden=16, heads=2, eval_context_size=20, **{"context": "paper", **kw}), data.stats, data.protocol)
+    model = build_model(
+        "granp",
+        GranpOptions(hidden=16, heads=2, eval_context_size=20, **{"context": "paper", **kw}),
+        data.stats,
+        data.protocol,
+    )
     model.setup_training(data.split("train"), seed=0)
     return model
 
@@ -73,7 +78,6 @@ def test_granp_shapes_and_untrained_prediction(tiny_prepared, decoding):
     torch.testing.assert_close(pred.mean, base)
     samples = model.predict_samples(batch, 3, torch.Generator().manual_seed(0))
     assert len(samples) == 3 and samples[0].mean.shape == (6, 25, 2)
-
 
 
 def test_old_cv_prior_configs_read_as_decoding():
@@ -98,7 +102,11 @@ def test_checkpoints_from_before_decoding_load_and_predict_the_same(tiny_prepare
         torch.nn.init.normal_(p, std=0.3)  # a zero last layer would hide the decoding's scale
     state = model.state_dict()
     old = {k: v for k, v in state.items() if not k.startswith("decoding.")}
-    old.update(fut_mean=state["decoding.fut_mean"], fut_std=state["decoding.fut_std"], residual_scale=state["decoding.cv_scale"])
+    old.update(
+        fut_mean=state["decoding.fut_mean"],
+        fut_std=state["decoding.fut_std"],
+        residual_scale=state["decoding.cv_scale"],
+    )
     torch.manual_seed(1)
     fresh = _model(data, decoding=decoding).eval()
     fresh.load_state_dict(old)
@@ -106,6 +114,7 @@ def test_checkpoints_from_before_decoding_load_and_predict_the_same(tiny_prepare
     a, b = model.predict(batch), fresh.predict(batch)
     torch.testing.assert_close(b.mean, a.mean)
     torch.testing.assert_close(b.sigma, a.sigma)
+
 
 def test_loss_decreases_on_a_tiny_batch(tiny_prepared):
     torch.manual_seed(0)
@@ -160,7 +169,9 @@ def test_cv_is_evaluated_with_the_spread_of_the_evaluated_sets_training_split(ti
 def test_paper_context_batch_of_one_vehicle_is_skipped_not_a_crash(tiny_prepared):
     data = PreparedData(tiny_prepared)
     train = data.split("train")
-    model = build_model("granp", GranpOptions(hidden=8, heads=2, context="paper", context_size=4), data.stats, data.protocol)
+    model = build_model(
+        "granp", GranpOptions(hidden=8, heads=2, context="paper", context_size=4), data.stats, data.protocol
+    )
     one_vehicle = np.flatnonzero(train.batch(np.arange(len(train)))["vehicle"].numpy() == int(train[0]["vehicle"]))[:10]
     assert len(one_vehicle) == 10
     assert model.training_loss(train.batch(one_vehicle), epoch=0) is None

@@ -91,7 +91,9 @@ def test_csv_layout_gives_the_same_recording(road, tmp_path):
 
 
 def test_reused_ids_become_new_tracks_in_order_of_appearance(tmp_path):
-    path = write_raw(tmp_path / "t.txt", vehicle(5, 1, 6.0, frames=20), vehicle(5, 2, 18.0, first=40), vehicle(3, 1, 6.0, first=10))
+    path = write_raw(
+        tmp_path / "t.txt", vehicle(5, 1, 6.0, frames=20), vehicle(5, 2, 18.0, first=40), vehicle(3, 1, 6.0, first=10)
+    )
     rec = convert([path], tmp_path / "out")
     meta = pd.read_csv(tmp_path / "out" / "01_tracksMeta.csv")
     # 5 (frames 1-20), then 3 (from 10), then 5 again (from 40): 2.0 s unseen is a new track.
@@ -118,7 +120,9 @@ def test_periods_of_a_location_become_recordings(tmp_path):
     config = json.loads((tmp_path / "out" / "conversion.json").read_text())
     assert [(r["location"], r["vehicles"]) for r in config["recordings"]] == [("i-80", 1), ("i-80", 2)]
     assert config["recordings"][1]["start_global_time_ms"] == late
-    convert_ngsim([tmp_path / "lank.csv"], tmp_path / "art", ConvertOptions(locations=("lankershim",)), log=lambda *_: None)
+    convert_ngsim(
+        [tmp_path / "lank.csv"], tmp_path / "art", ConvertOptions(locations=("lankershim",)), log=lambda *_: None
+    )
     assert pd.read_csv(tmp_path / "art" / "01_recordingMeta.csv")["ngsimLocation"].iloc[0] == "lankershim"
 
 
@@ -131,7 +135,9 @@ def test_smoothing_reduces_noise_and_keeps_length(tmp_path):
     assert smooth.shape == noisy.shape
     # Linear motion is kept (the kernel is symmetric), noise falls to a fraction.
     inner = slice(20, 180)
-    assert np.sqrt(np.mean((smooth[inner] - truth[inner]) ** 2)) < 0.4 * np.sqrt(np.mean((noisy[inner] - truth[inner]) ** 2))
+    assert np.sqrt(np.mean((smooth[inner] - truth[inner]) ** 2)) < 0.4 * np.sqrt(
+        np.mean((noisy[inner] - truth[inner]) ** 2)
+    )
     assert smooth[0] == noisy[0] and smooth[-1] == noisy[-1]  # the window shrinks to nothing at the ends
     v = vehicle(1, 1, 6.0, frames=60)
     v["Local_Y"] += rng.normal(0, 1.0, 60)
@@ -144,10 +150,19 @@ def test_smoothing_reduces_noise_and_keeps_length(tmp_path):
     "edit, message",
     [
         (lambda lines: lines.__setitem__(2, lines[2] + " 7"), "line 3: expected 18 whitespace-separated columns"),
-        (lambda lines: lines.__setitem__(4, lines[4].replace("15.000", "abc", 1)), "line 5, column 'v_Length': non-numeric value 'abc'"),
-        (lambda lines: lines.__setitem__(4, lines[4].replace("15.000", "nan", 1)), "line 5, column 'v_Length': non-numeric value 'nan'"),
+        (
+            lambda lines: lines.__setitem__(4, lines[4].replace("15.000", "abc", 1)),
+            "line 5, column 'v_Length': non-numeric value 'abc'",
+        ),
+        (
+            lambda lines: lines.__setitem__(4, lines[4].replace("15.000", "nan", 1)),
+            "line 5, column 'v_Length': non-numeric value 'nan'",
+        ),
         (lambda lines: lines.pop(6), "vehicle 1 jumps from frame 6 to 8 (200 ms"),
-        (lambda lines: lines.insert(3, lines[3].replace("6.000", "7.000", 1)), "vehicle 1 has two different rows for Global_Time"),
+        (
+            lambda lines: lines.insert(3, lines[3].replace("6.000", "7.000", 1)),
+            "vehicle 1 has two different rows for Global_Time",
+        ),
     ],
 )
 def test_bad_input_is_one_line_exit_2_and_nothing_written(road, tmp_path, capsys, edit, message):
@@ -205,7 +220,9 @@ def test_round_trip_highd_and_ngsim_prepare_to_the_same_samples(simulated, tmp_p
     for rec in simulated:
         write_recording(rec, tmp_path / "highd")
         write_ngsim(ngsim_rows(rec), tmp_path / "ngsim" / f"part{rec.id}.txt", "raw")
-    convert_ngsim([tmp_path / "ngsim" / "part1.txt", tmp_path / "ngsim" / "part2.txt"], tmp_path / "conv", log=lambda *_: None)
+    convert_ngsim(
+        [tmp_path / "ngsim" / "part1.txt", tmp_path / "ngsim" / "part2.txt"], tmp_path / "conv", log=lambda *_: None
+    )
     for src in ("highd", "conv"):
         prepare(tmp_path / src, tmp_path / f"{src}_prep", log=lambda *_: None)
     a, b = _samples(tmp_path / "highd_prep"), _samples(tmp_path / "conv_prep")
@@ -228,7 +245,10 @@ def test_highd_reader_accepts_an_empty_carriageway_only_without_its_traffic(road
     table = pd.read_csv(meta)
     table.loc[1, "drivingDirection"] = 1
     table.to_csv(meta, index=False)
-    with pytest.raises(GranpError, match="line 3, column 'drivingDirection': vehicle 2 drives in direction 1, but 01_recordingMeta.csv has no upperLaneMarkings"):
+    with pytest.raises(
+        GranpError,
+        match="line 3, column 'drivingDirection': vehicle 2 drives in direction 1, but 01_recordingMeta.csv has no upperLaneMarkings",
+    ):
         read_recording(tmp_path / "out", 1)
 
 
@@ -238,7 +258,9 @@ def test_api_predicts_on_a_converted_recording(tiny_run, tmp_path, one_thread):
     # Two lone vehicles (no neighbour in the grid): 4 s at 50 ft/s, 30 ft apart laterally.
     path = write_raw(tmp_path / "t.txt", vehicle(1, 1, 6.0, frames=40), vehicle(2, 2, 36.0, y0=600.0, frames=40))
     convert([path], tmp_path / "out")
-    out = Predictor.load(tiny_run["out"] / "checkpoints" / "best.ckpt").predict_recording(tmp_path / "out", recording_id=1, frame=35)
+    out = Predictor.load(tiny_run["out"] / "checkpoints" / "best.ckpt").predict_recording(
+        tmp_path / "out", recording_id=1, frame=35
+    )
     assert sorted(out) == [1, 2]
     mean, frames = out[1]["mean_xy"], out[1]["frames"]
     assert mean.shape == (25, 2) and list(frames[[0, -1]]) == [37, 85]
@@ -254,7 +276,15 @@ def test_command_line(road, tmp_path, capsys):
     assert "wrote 1 recording(s)" in capsys.readouterr().out
     config = json.loads((tmp_path / "a" / "conversion.json").read_text())
     assert config["smooth"] is True and config["locations"] == ["us-101", "i-80"]
-    argv = ["convert", "ngsim", str(tmp_path / "export.csv"), "--out", str(tmp_path / "b"), "--locations", "us-101,peachtree"]
+    argv = [
+        "convert",
+        "ngsim",
+        str(tmp_path / "export.csv"),
+        "--out",
+        str(tmp_path / "b"),
+        "--locations",
+        "us-101,peachtree",
+    ]
     assert main(argv) == 2
     assert "--locations: no rows for peachtree (found us-101)" in capsys.readouterr().err
     assert not (tmp_path / "b").exists()

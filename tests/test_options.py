@@ -17,7 +17,11 @@ BAD = [
     ("cslstm", {"pretrain_epochs": -1}, "option 'pretrain_epochs': must be at least 0, got -1"),
     ("nlslstm", {"attention_dim": 10, "heads": 4}, "option 'heads': must be a divisor of attention_dim (10), got 4"),
     ("pip", {"conv2_filters": 0}, "option 'conv2_filters': must be at least 1, got 0"),
-    ("sgan", {"noise_dim": 32, "decoder_hidden": 32}, "option 'noise_dim': must be smaller than decoder_hidden (32), got 32"),
+    (
+        "sgan",
+        {"noise_dim": 32, "decoder_hidden": 32},
+        "option 'noise_dim': must be smaller than decoder_hidden (32), got 32",
+    ),
     ("sgan", {"best_k": 0}, "option 'best_k': must be at least 1, got 0"),
 ]
 
@@ -56,5 +60,8 @@ def test_the_sample_protocol_refuses_bad_values_naming_the_option():
         Protocol(stride=0)
     with pytest.raises(GranpError, match=r"^option 'hist_steps': must be at least 2, got 1$"):
         Protocol(hist_steps=1)
-    with pytest.raises(GranpError, match=r"^option 'split_val': must be below 1 - split_train \(0\.7\), so a test split is left, got 0\.3$"):
+    with pytest.raises(
+        GranpError,
+        match=r"^option 'split_val': must be below 1 - split_train \(0\.7\), so a test split is left, got 0\.3$",
+    ):
         Protocol(split_val=0.3)

@@ -6,7 +6,6 @@ import pytest
 import torch
 
 from conftest import TINY_MODEL_OPTIONS
-
 from granp.datasets.ego import EgoSet
 from granp.datasets.prepared import PreparedData, SampleSet
 from granp.models.pip import PiP, PiPOptions
@@ -46,14 +45,26 @@ def test_ego_is_the_nearest_neighbour_with_a_full_future(data):
         ego = full[int(np.argmin(dist))]
         assert egos.ego_row[i] == ego and fr["vehicle"][ego] != fr["vehicle"][row]
         b = egos[[i]]
-        want = np.stack([fr["lat"][ego + 1 : ego + 1 + t_fut] - fr["lat"][row], fr["lon"][ego + 1 : ego + 1 + t_fut] - fr["lon"][row]], -1)
+        want = np.stack(
+            [
+                fr["lat"][ego + 1 : ego + 1 + t_fut] - fr["lat"][row],
+                fr["lon"][ego + 1 : ego + 1 + t_fut] - fr["lon"][row],
+            ],
+            -1,
+        )
         np.testing.assert_allclose(b["ego_fut"][0].numpy(), want, rtol=0, atol=1e-4)
-        assert b["ego_mask"][0] and tuple(b["ego_cell"][0].tolist()) == tuple(s["nbr_cell"][s["nbr_ptr"][i] + list(nbrs).index(ego)])
+        assert b["ego_mask"][0] and tuple(b["ego_cell"][0].tolist()) == tuple(
+            s["nbr_cell"][s["nbr_ptr"][i] + list(nbrs).index(ego)]
+        )
 
 
 def test_shapes(model, data):
     batch = model.prediction_set(data.split("test"))[np.arange(10)]
-    assert batch["ego_fut"].shape == (10, 25, 2) and batch["ego_mask"].shape == (10,) and batch["ego_cell"].shape == (10, 2)
+    assert (
+        batch["ego_fut"].shape == (10, 25, 2)
+        and batch["ego_mask"].shape == (10,)
+        and batch["ego_cell"].shape == (10, 2)
+    )
     pred = model.predict(batch)
     assert pred.mean.shape == (10, 25, 2) and pred.weights.shape == (10, 6)
     assert torch.isfinite(pred.nll(batch["fut"])).all()
@@ -130,7 +141,10 @@ def test_fusion_reads_the_other_vehicles_and_can_be_switched_off(model, data):
     # changes), changes the fused encoding of exactly those samples.
     shifted = batch["nbr_hist"].clone()
     shifted[..., :-1, 1] += 5.0 * moved_nbr[..., None]
-    enc = lambda b: model.context(b)[:, -model.options.fuse_enc_size:]
+
+    def enc(b):
+        return model.context(b)[:, -model.options.fuse_enc_size :]
+
     diff = (enc({**batch, "nbr_hist": shifted}) - enc(batch)).abs().amax(1)
     assert (diff[take] > 0).all() and (diff[~take] == 0).all()  # eval mode: samples do not mix
     off = PiP(PiPOptions(**{**TINY_MODEL_OPTIONS["pip"], "fusion": False}), data.stats, data.protocol)

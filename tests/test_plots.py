@@ -9,10 +9,10 @@ import torch
 from granp.cli import main
 from granp.datasets.prepared import PreparedData
 from granp.distributions import BivariateGaussian
-from granp.runs import load_checkpoint
 from granp.metrics.calibration import LEVELS, CoverageCurve, chi2_2dof
 from granp.plots.attention import top_attention
 from granp.plots.cases import pick_case
+from granp.runs import load_checkpoint
 
 COMMANDS = ["simulate", "inspect", "prepare", "train", "evaluate", "benchmark", "report", "sweep", "plot"]
 
@@ -42,9 +42,27 @@ def test_plot_by_sample_id(tiny_run, tmp_path, capsys):
     b = test[5]
     sample = f"{int(b['recording'])}:{int(b['vehicle'])}:{int(b['frame'])}"
     ckpt = tiny_run["out"] / "checkpoints" / "best.ckpt"
-    assert main(["plot", "uncertainty", "--ckpt", str(ckpt), "--data", str(tiny_run["data"]), "--out", str(tmp_path), "--sample", sample]) == 0
+    assert (
+        main(
+            [
+                "plot",
+                "uncertainty",
+                "--ckpt",
+                str(ckpt),
+                "--data",
+                str(tiny_run["data"]),
+                "--out",
+                str(tmp_path),
+                "--sample",
+                sample,
+            ]
+        )
+        == 0
+    )
     assert sample.replace(":", "-") in capsys.readouterr().out
-    assert main(["plot", "attention", "--ckpt", str(ckpt), "--data", str(tiny_run["data"]), "--sample", "1:99999:1"]) == 2
+    assert (
+        main(["plot", "attention", "--ckpt", str(ckpt), "--data", str(tiny_run["data"]), "--sample", "1:99999:1"]) == 2
+    )
 
 
 def test_attention_arrows_are_the_three_largest_coefficients(tiny_run, tmp_path):
@@ -89,7 +107,19 @@ def test_calibration_of_an_exact_gaussian_is_on_the_diagonal():
 
 
 def test_sweep_is_resumable(tiny_prepared, tmp_path, capsys):
-    argv = ["sweep", "--data", str(tiny_prepared), "--hidden", "8,16", "--heads", "2", "--out", str(tmp_path), "--max-steps", "3"]
+    argv = [
+        "sweep",
+        "--data",
+        str(tiny_prepared),
+        "--hidden",
+        "8,16",
+        "--heads",
+        "2",
+        "--out",
+        str(tmp_path),
+        "--max-steps",
+        "3",
+    ]
     assert main(argv) == 0
     sweep = json.loads((tmp_path / "sweep.json").read_text())
     assert [(r["hidden"], r["heads"]) for r in sweep["runs"]] == [(8, 2), (16, 2)]
@@ -119,7 +149,22 @@ def test_report_html_is_self_contained(tiny_run, tmp_path):
     shutil.copytree(tiny_run["out"], run)
     data = str(tiny_run["data"])
     assert main(["evaluate", "--model", "cv", "--data", data, "--json", str(run / "eval_cv.json")]) == 0
-    assert main(["evaluate", "--model", "granp", "--ckpt", str(run / "checkpoints/best.ckpt"), "--data", data, "--json", str(run / "eval_granp.json")]) == 0
+    assert (
+        main(
+            [
+                "evaluate",
+                "--model",
+                "granp",
+                "--ckpt",
+                str(run / "checkpoints/best.ckpt"),
+                "--data",
+                data,
+                "--json",
+                str(run / "eval_granp.json"),
+            ]
+        )
+        == 0
+    )
     assert main(["report", "--run", str(run)]) == 0
     md = (run / "report.md").read_text()
     page = (run / "report.html").read_text()

@@ -4,6 +4,7 @@ import math
 import numpy as np
 import pytest
 
+from conftest import lane_centre, synthetic_recording
 from granp.cli import main
 from granp.datasets.highd import write_recording
 from granp.datasets.prepare import parse_recording_list, prepare
@@ -11,8 +12,6 @@ from granp.datasets.prepared import ContextSampler, PreparedData, gather_target
 from granp.datasets.protocol import FT, LAT_KEEP, LAT_LEFT, LAT_RIGHT, LON_BRAKE, LON_NORMAL, Protocol
 from granp.datasets.samples import extract, resample
 from granp.errors import GranpError
-
-from conftest import lane_centre, synthetic_recording
 
 P = Protocol()
 Y7 = lane_centre(7)
@@ -82,7 +81,10 @@ def test_neighbours_in_grid_edges_included():
     s = _samples_of(a, 1)[0]
     rows = a["nbr_row"][a["nbr_ptr"][s] : a["nbr_ptr"][s + 1]]
     assert sorted(a["frames_vehicle"][rows].tolist()) == [2, 4]
-    cells = {int(a["frames_vehicle"][r]): tuple(c) for r, c in zip(rows, a["nbr_cell"][a["nbr_ptr"][s] : a["nbr_ptr"][s + 1]])}
+    cells = {
+        int(a["frames_vehicle"][r]): tuple(c)
+        for r, c in zip(rows, a["nbr_cell"][a["nbr_ptr"][s] : a["nbr_ptr"][s + 1]])
+    }
     assert cells[2] == (24, 2)  # front edge, same lane: last longitudinal cell, middle lateral cell
     assert cells[4] == (16, 4)  # 10 m ahead = cell floor((10 + 30.48) / 2.4384) = 16; right edge
 

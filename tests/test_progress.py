@@ -5,8 +5,8 @@ import sys
 
 import pytest
 
-from granp.cli import main
 from conftest import synthetic_recording, traffic_vehicles
+from granp.cli import main
 
 
 class _Terminal(io.StringIO):

@@ -3,12 +3,10 @@ labels, and a checkpoint round trip. A model added to the registry without tiny 
 
 import math
 
-import numpy as np
 import pytest
 import torch
 
 from conftest import TINY_MODEL_OPTIONS
-
 from granp.config import TrainConfig
 from granp.datasets.prepared import PreparedData
 from granp.models.registry import _models, build_model, model_class
@@ -58,7 +56,11 @@ def test_training_loss_is_finite(name, data):
     model.train()
     batch = _first(model.make_loader(data.split("train"), model.loader_batch_size(16), training=True, seed=0))
     # A GAN (granp.training.lit_gan) has one loss per network.
-    for loss in (model.discriminator_loss, model.generator_loss) if model.adversarial else (lambda b: model.training_loss(b, epoch=0),):
+    for loss in (
+        (model.discriminator_loss, model.generator_loss)
+        if model.adversarial
+        else (lambda b: model.training_loss(b, epoch=0),)
+    ):
         model.zero_grad()
         out = loss(batch)
         assert out["loss"].dim() == 0 and math.isfinite(out["loss"].item())

@@ -9,14 +9,29 @@ import torch
 from granp.cli import main
 from granp.datasets.prepared import PreparedData
 from granp.datasets.protocol import Protocol
-from granp.datasets.scenes import SceneBatches, SceneIndex, SceneOptions, SceneSet, split_vehicle_rows
+from granp.datasets.scenes import SceneBatches, SceneIndex, SceneOptions, split_vehicle_rows
 from granp.models.granp import GranpOptions
 from granp.models.registry import build_model
 
 
 def _frames(tracks):
     """5 Hz frames from [(vehicle, direction, k0, k1, speed m/step, lat)], lon = speed * k."""
-    cols = {n: [] for n in ("vehicle", "k", "lon", "lat", "speed", "acc", "lane", "direction", "first_row", "last_row", "recording")}
+    cols = {
+        n: []
+        for n in (
+            "vehicle",
+            "k",
+            "lon",
+            "lat",
+            "speed",
+            "acc",
+            "lane",
+            "direction",
+            "first_row",
+            "last_row",
+            "recording",
+        )
+    }
     row = 0
     for vid, direction, k0, k1, step, lat in tracks:
         k = np.arange(k0, k1 + 1)
@@ -43,7 +58,9 @@ def _frames(tracks):
 def test_scene_windows_known_answers():
     # A: direction 2, k 0..100, 2 m per step; B: direction 2, leaves at k 55, 1 m per step, 3.5 m to the right;
     # C: direction 1 (another scene); D: direction 2, enters at k 40 (no 3 s history before k 55).
-    fr = _frames([(1, 2, 0, 100, 2.0, 0.0), (2, 2, 0, 55, 1.0, 3.5), (3, 1, 0, 100, 2.0, 0.0), (4, 2, 40, 100, 2.0, 0.0)])
+    fr = _frames(
+        [(1, 2, 0, 100, 2.0, 0.0), (2, 2, 0, 55, 1.0, 3.5), (3, 1, 0, 100, 2.0, 0.0), (4, 2, 40, 100, 2.0, 0.0)]
+    )
     proto = Protocol()
     index = SceneIndex(fr, proto, SceneOptions(window_s=10.0, ref_every_s=2.0))
     w = index.windows(np.array([[1, 2, 60]]))
@@ -66,7 +83,9 @@ def test_scene_windows_known_answers():
     # The allowed rows (training vehicles) and the cap on windows per scene.
     w = SceneIndex(fr, proto, SceneOptions(10.0, 2.0), allowed=fr["vehicle"] != 2).windows(np.array([[1, 2, 60]]))
     assert set(w["ctx_vehicle"][0][w["ctx_mask"][0]].tolist()) == {1}
-    w = SceneIndex(fr, proto, SceneOptions(10.0, 2.0, max_pairs=3)).windows(np.array([[1, 2, 60], [1, 1, 60], [1, 2, 12]]))
+    w = SceneIndex(fr, proto, SceneOptions(10.0, 2.0, max_pairs=3)).windows(
+        np.array([[1, 2, 60], [1, 1, 60], [1, 2, 12]])
+    )
     assert w["ctx_mask"].sum(1).tolist() == [3, 3, 0]  # thinned to 3 (direction 1 has 4); too early: none
     # Windows in order of reference step (50, 40, ...), then vehicle; evenly spaced ranks 0, 2, 5 of 8 kept.
     kept = w["ctx_row"][0, :3].numpy()
@@ -90,7 +109,9 @@ def _check_causal(ds, batch, train_only: np.ndarray | None):
     s, m = np.nonzero(valid)
     r = rows[s, m]
     j = np.arange(1, 26)
-    lon = np.where(seen[s, m], fr["lon"][np.minimum(r[:, None] + j, fr["last_row"][r][:, None])] - fr["lon"][r][:, None], 0)
+    lon = np.where(
+        seen[s, m], fr["lon"][np.minimum(r[:, None] + j, fr["last_row"][r][:, None])] - fr["lon"][r][:, None], 0
+    )
     np.testing.assert_allclose(batch["ctx_fut"].numpy()[s, m, :, 1], lon, atol=1e-4)
     if train_only is not None:
         assert train_only[r].all()
@@ -98,7 +119,9 @@ def _check_causal(ds, batch, train_only: np.ndarray | None):
 
 
 def _tiny_model(data, **kw):
-    model = build_model("granp", GranpOptions(hidden=16, heads=2, eval_context_size=20, z_samples=2, **kw), data.stats, data.protocol)
+    model = build_model(
+        "granp", GranpOptions(hidden=16, heads=2, eval_context_size=20, z_samples=2, **kw), data.stats, data.protocol
+    )
     model.setup_training(data.split("train"), seed=0)
     return model
 
@@ -126,7 +149,9 @@ def test_similar_context_nearest_allowed_training_pairs(tiny_prepared):
     model = _tiny_model(data, context="similar", similar_k=8, similar_bank=200)
     train, source = data.split("train"), model.context_source
     bank = source.bank
-    train_vehicles = set(zip(train.frames["recording"][train.s["row"]].tolist(), train.frames["vehicle"][train.s["row"]].tolist()))
+    train_vehicles = set(
+        zip(train.frames["recording"][train.s["row"]].tolist(), train.frames["vehicle"][train.s["row"]].tolist())
+    )
     assert set(zip(bank["recording"].tolist(), bank["vehicle"].tolist())) <= train_vehicles
     for name in ("train", "test"):
         split = data.split(name)
@@ -144,7 +169,10 @@ def test_similar_context_nearest_allowed_training_pairs(tiny_prepared):
         i = 5
         f, mean, scale = source.index()
         d = (((source.features(batch["hist"][i : i + 1]) - mean) / scale - f) ** 2).sum(-1)
-        allowed = ~((bank["recording"] == batch["recording"][i]) & ((bank["vehicle"] == batch["vehicle"][i]) | (bank["k"] + 25 > t[i])))
+        allowed = ~(
+            (bank["recording"] == batch["recording"][i])
+            & ((bank["vehicle"] == batch["vehicle"][i]) | (bank["k"] + 25 > t[i]))
+        )
         want = torch.argsort(torch.where(allowed, d, torch.inf))[: int(valid[i].sum())]
         assert set(pos[i][valid[i]].tolist()) == set(want.tolist())
     # The bank travels in the checkpoint's extra state.
@@ -224,9 +252,27 @@ def test_scene_model_through_the_commands(tiny_prepared, tmp_path):
     import yaml
 
     cfg = tmp_path / "scene.yaml"
-    cfg.write_text(yaml.safe_dump({"batch_size": 48, "options": {"hidden": 16, "heads": 2, "z_samples": 2, "context": "scene"}}))
+    cfg.write_text(
+        yaml.safe_dump({"batch_size": 48, "options": {"hidden": 16, "heads": 2, "z_samples": 2, "context": "scene"}})
+    )
     out = tmp_path / "run"
-    assert main(["train", "--data", str(tiny_prepared), "--out", str(out), "--config", str(cfg), "--max-epochs", "1", "--quiet"]) == 0
+    assert (
+        main(
+            [
+                "train",
+                "--data",
+                str(tiny_prepared),
+                "--out",
+                str(out),
+                "--config",
+                str(cfg),
+                "--max-epochs",
+                "1",
+                "--quiet",
+            ]
+        )
+        == 0
+    )
     ckpt = out / "checkpoints" / "best.ckpt"
     assert main(["evaluate", "--model", "granp", "--ckpt", str(ckpt), "--data", str(tiny_prepared), "--ablate", "latent",
                  "--json", str(tmp_path / "e.json")]) == 0  # fmt: skip

@@ -9,7 +9,6 @@ import torch
 from lightning.pytorch.callbacks import Callback
 
 from conftest import TINY_MODEL_OPTIONS
-
 from granp.config import TrainConfig
 from granp.datasets.prepared import PreparedData
 from granp.models.sgan import SGAN, SGANOptions
@@ -72,13 +71,19 @@ class StepLog(Callback):
         self.kinds.append(kind)
         if kind == "g":
             grads = [p.grad for p in params if p.grad is not None]
-            self.g_norms.append(torch.linalg.vector_norm(torch.stack([torch.linalg.vector_norm(g) for g in grads])).item())
+            self.g_norms.append(
+                torch.linalg.vector_norm(torch.stack([torch.linalg.vector_norm(g) for g in grads])).item()
+            )
 
 
-def test_training_alternates_clips_the_generator_and_keeps_the_best_validation_ade(tiny_prepared, tmp_path, monkeypatch):
+def test_training_alternates_clips_the_generator_and_keeps_the_best_validation_ade(
+    tiny_prepared, tmp_path, monkeypatch
+):
     log = StepLog()
     make = train_module.make_trainer
-    monkeypatch.setattr(train_module, "make_trainer", lambda cfg, **kw: make(cfg, **{**kw, "callbacks": [*kw["callbacks"], log]}))
+    monkeypatch.setattr(
+        train_module, "make_trainer", lambda cfg, **kw: make(cfg, **{**kw, "callbacks": [*kw["callbacks"], log]})
+    )
     clip = 0.05  # far below the tiny generator's gradient norm, so clipping shows
     cfg = TrainConfig(model="sgan", batch_size=32, max_epochs=None, max_steps=9, grad_clip=clip, val_every_n_samples=96,
                       options=TINY_MODEL_OPTIONS["sgan"])  # fmt: skip
@@ -103,7 +108,9 @@ def test_an_interrupted_run_resumes_exactly(tiny_prepared, tmp_path, monkeypatch
                       checkpoint_every_n_steps=4, options=TINY_MODEL_OPTIONS["sgan"])  # fmt: skip
     train_module.train(tiny_prepared, tmp_path / "full", cfg, progress=False)
     make = train_module.make_trainer
-    monkeypatch.setattr(train_module, "make_trainer", lambda c, **kw: make(c, **{**kw, "callbacks": [*kw["callbacks"], Interrupt()]}))
+    monkeypatch.setattr(
+        train_module, "make_trainer", lambda c, **kw: make(c, **{**kw, "callbacks": [*kw["callbacks"], Interrupt()]})
+    )
     with pytest.raises(RuntimeError, match="interrupted"):
         train_module.train(tiny_prepared, tmp_path / "part", cfg, progress=False)
     monkeypatch.setattr(train_module, "make_trainer", make)

@@ -31,9 +31,15 @@ def with_direction(dense) -> pd.DataFrame:
 
 def test_columns_and_dtypes(dense):
     expected = {
-        "id": "int64", "frame": "int64", "x_center": "float64", "y_center": "float64",
-        "xVelocity": "float64", "yVelocity": "float64", "xAcceleration": "float64",
-        "yAcceleration": "float64", "laneId": "int64",
+        "id": "int64",
+        "frame": "int64",
+        "x_center": "float64",
+        "y_center": "float64",
+        "xVelocity": "float64",
+        "yVelocity": "float64",
+        "xAcceleration": "float64",
+        "yAcceleration": "float64",
+        "laneId": "int64",
     }
     assert {c: str(t) for c, t in dense.tracks.dtypes.items()} == expected
     assert list(dense.vehicles.columns) == ["id", "class", "drivingDirection", "length", "width"]
@@ -56,9 +62,7 @@ def test_vehicles_are_numbered_by_first_appearance(dense):
 
 def test_tracks_are_sorted_and_contiguous(dense):
     tracks = dense.tracks
-    assert tracks[["id", "frame"]].equals(
-        tracks[["id", "frame"]].sort_values(["id", "frame"], ignore_index=True)
-    )
+    assert tracks[["id", "frame"]].equals(tracks[["id", "frame"]].sort_values(["id", "frame"], ignore_index=True))
     frames = tracks.groupby("id")["frame"]
     assert ((frames.max() - frames.min() + 1) == frames.size()).all()
     assert tracks["frame"].min() == 1
@@ -137,8 +141,15 @@ def test_two_lanes_per_direction(tmp_path):
 
 @pytest.mark.parametrize(
     "changes",
-    [{"minutes": 0}, {"lanes_per_direction": 4}, {"flow_upper": -1}, {"truck_share": 1.5},
-     {"seed": -1}, {"demand_knots_upper": ((100.0, 1.0), (50.0, 1.0))}, {"demand_knots_lower": ((0.0, -0.5),)}],
+    [
+        {"minutes": 0},
+        {"lanes_per_direction": 4},
+        {"flow_upper": -1},
+        {"truck_share": 1.5},
+        {"seed": -1},
+        {"demand_knots_upper": ((100.0, 1.0), (50.0, 1.0))},
+        {"demand_knots_lower": ((0.0, -0.5),)},
+    ],
 )
 def test_invalid_configs_are_rejected(changes):
     with pytest.raises(ValueError):

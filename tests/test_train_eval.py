@@ -12,6 +12,7 @@ from granp.datasets.highd import read_recording
 from granp.datasets.prepared import PreparedData
 from granp.runs import load_checkpoint
 
+
 @pytest.fixture(scope="module")
 def run(tiny_run):
     return tiny_run
@@ -20,23 +21,69 @@ def run(tiny_run):
 def test_train_writes_config_checkpoints_and_logs(run):
     out = run["out"]
     saved = yaml.safe_load((out / "config.yaml").read_text())
-    assert saved["options"]["hidden"] == 16 and saved["options"]["kl_weight"] == 1.0 and saved["lr"] == 5e-4 and saved["max_epochs"] == 1 and saved["seed"] == 0
+    assert (
+        saved["options"]["hidden"] == 16
+        and saved["options"]["kl_weight"] == 1.0
+        and saved["lr"] == 5e-4
+        and saved["max_epochs"] == 1
+        and saved["seed"] == 0
+    )
     assert (out / "checkpoints" / "best.ckpt").exists() and (out / "checkpoints" / "last.ckpt").exists()
     rows = list(csv.DictReader((out / "logs" / "version_0" / "metrics.csv").open()))
     cols = set(rows[0])
-    assert {"train_loss", "train_nll_nats", "train_kl_nats", "val_nll_nats_m", "val_rmse_m", "val_coverage95_5s"} <= cols
+    assert {
+        "train_loss",
+        "train_nll_nats",
+        "train_kl_nats",
+        "val_nll_nats_m",
+        "val_rmse_m",
+        "val_coverage95_5s",
+    } <= cols
 
 
 def test_existing_run_needs_resume_and_resume_continues(run, capsys, tmp_path):
     out = run["out"]
-    assert main(["train", "--data", str(run["data"]), "--out", str(out), "--config", str(run["cfg"]), "--max-epochs", "1", "--quiet"]) == 2
+    assert (
+        main(
+            [
+                "train",
+                "--data",
+                str(run["data"]),
+                "--out",
+                str(out),
+                "--config",
+                str(run["cfg"]),
+                "--max-epochs",
+                "1",
+                "--quiet",
+            ]
+        )
+        == 2
+    )
     assert "use --resume" in capsys.readouterr().err
     # Resume a copy to two epochs: the first epoch is kept, the second one added.
     import shutil
 
     copy = tmp_path / "copy"
     shutil.copytree(out, copy)
-    assert main(["train", "--data", str(run["data"]), "--out", str(copy), "--config", str(run["cfg"]), "--max-epochs", "2", "--resume", "--quiet"]) == 0
+    assert (
+        main(
+            [
+                "train",
+                "--data",
+                str(run["data"]),
+                "--out",
+                str(copy),
+                "--config",
+                str(run["cfg"]),
+                "--max-epochs",
+                "2",
+                "--resume",
+                "--quiet",
+            ]
+        )
+        == 0
+    )
     assert torch.load(copy / "checkpoints" / "last.ckpt", weights_only=True)["epoch"] == 1  # 0-based: two epochs done
     rows = [r for v in ("version_0", "version_1") for r in csv.DictReader((copy / "logs" / v / "metrics.csv").open())]
     assert sorted(r["epoch"] for r in rows if r.get("val_nll_nats_m")) == ["0", "1"]
@@ -45,7 +92,24 @@ def test_existing_run_needs_resume_and_resume_continues(run, capsys, tmp_path):
 def test_evaluate_json(run, tmp_path, capsys):
     ckpt = run["out"] / "checkpoints" / "best.ckpt"
     out = tmp_path / "eval.json"
-    assert main(["evaluate", "--model", "granp", "--ckpt", str(ckpt), "--data", str(run["data"]), "--split", "test", "--json", str(out)]) == 0
+    assert (
+        main(
+            [
+                "evaluate",
+                "--model",
+                "granp",
+                "--ckpt",
+                str(ckpt),
+                "--data",
+                str(run["data"]),
+                "--split",
+                "test",
+                "--json",
+                str(out),
+            ]
+        )
+        == 0
+    )
     text = capsys.readouterr().out
     assert "RMSE (m)" in text and "NLL (nats, m)" in text and "5 s" in text
     r = json.loads(out.read_text())
@@ -56,11 +120,16 @@ def test_evaluate_json(run, tmp_path, capsys):
     assert r["n_samples"] == len(PreparedData(run["data"]).split("test"))
     assert set(r["agent"]) >= {"rmse_m", "nll_nats_m", "nll_nats_ft", "coverage95"}
     assert set(r["by_maneuver"]) == {"lane_keep", "lane_change"}
-    np.testing.assert_allclose(np.array(r["nll_nats_ft"]) - np.array(r["nll_nats_m"]), 2 * np.log(1 / 0.3048), atol=2e-4)
+    np.testing.assert_allclose(
+        np.array(r["nll_nats_ft"]) - np.array(r["nll_nats_m"]), 2 * np.log(1 / 0.3048), atol=2e-4
+    )
     assert all(0 <= c <= 1 for c in r["coverage95"])
     # Same seed, same numbers.
     out2 = tmp_path / "eval2.json"
-    assert main(["evaluate", "--model", "granp", "--ckpt", str(ckpt), "--data", str(run["data"]), "--json", str(out2)]) == 0
+    assert (
+        main(["evaluate", "--model", "granp", "--ckpt", str(ckpt), "--data", str(run["data"]), "--json", str(out2)])
+        == 0
+    )
     r2 = json.loads(out2.read_text())
     assert r2["rmse_m"] == r["rmse_m"] and r2["nll_zsamples_nats_m"] == r["nll_zsamples_nats_m"]
 
@@ -75,7 +144,10 @@ def test_evaluate_cv(run, tmp_path):
 def test_evaluate_errors(run, capsys):
     assert main(["evaluate", "--model", "granp", "--data", str(run["data"])]) == 2
     assert "--ckpt is required" in capsys.readouterr().err
-    assert main(["evaluate", "--model", "granp", "--ckpt", str(run["data"] / "summary.json"), "--data", str(run["data"])]) == 2
+    assert (
+        main(["evaluate", "--model", "granp", "--ckpt", str(run["data"] / "summary.json"), "--data", str(run["data"])])
+        == 2
+    )
     assert "not a granp checkpoint" in capsys.readouterr().err
 
 
@@ -139,7 +211,22 @@ def test_report_has_table_and_figure(run, tmp_path):
     shutil.copytree(run["out"], copy)
     assert main(["evaluate", "--model", "cv", "--data", str(run["data"]), "--json", str(copy / "eval_cv.json")]) == 0
     ckpt = copy / "checkpoints" / "best.ckpt"
-    assert main(["evaluate", "--model", "granp", "--ckpt", str(ckpt), "--data", str(run["data"]), "--json", str(copy / "eval_granp.json")]) == 0
+    assert (
+        main(
+            [
+                "evaluate",
+                "--model",
+                "granp",
+                "--ckpt",
+                str(ckpt),
+                "--data",
+                str(run["data"]),
+                "--json",
+                str(copy / "eval_granp.json"),
+            ]
+        )
+        == 0
+    )
     assert main(["report", "--run", str(copy)]) == 0
     text = (copy / "report.md").read_text()
     assert "| Metric | Time | cv | granp |" in text and "| RMSE (m) | 1 s |" in text

@@ -71,7 +71,17 @@ def test_init_refuses_another_model_or_other_options(tiny_run, tiny_prepared, tm
     for i, config in enumerate(({"model": "slstm"}, {"options": {"hidden": 32}})):
         cfg = tmp_path / f"c{i}.yaml"
         cfg.write_text(yaml.safe_dump(config))
-        argv = ["train", "--data", str(tiny_prepared), "--out", str(tmp_path / f"r{i}"), "--config", str(cfg), "--init", str(init)]
+        argv = [
+            "train",
+            "--data",
+            str(tiny_prepared),
+            "--out",
+            str(tmp_path / f"r{i}"),
+            "--config",
+            str(cfg),
+            "--init",
+            str(init),
+        ]
         assert main(argv) == 2
         err = capsys.readouterr().err
         assert str(init) in err and ("slstm" in err or "hidden=16" in err)

@@ -102,9 +102,17 @@ CORRUPTIONS = [
     ("missing stats.json", lambda d, o: (d / "stats.json").unlink(), "stats.json: missing"),
     ("truncated test.npz", lambda d, o: _truncate(d / "test.npz"), "test.npz: 34016 bytes, summary.json records 68032"),
     ("truncated summary.json", lambda d, o: _truncate(d / "summary.json"), "summary.json: truncated or not JSON"),
-    ("summary of another run", lambda d, o: shutil.copy(o / "summary.json", d / "summary.json"), "summary.json records"),
+    (
+        "summary of another run",
+        lambda d, o: shutil.copy(o / "summary.json", d / "summary.json"),
+        "summary.json records",
+    ),
     ("stats of another run", lambda d, o: shutil.copy(o / "stats.json", d / "stats.json"), "stats.json: "),
-    ("no summary (interrupted)", lambda d, o: (d / "summary.json").unlink(), "incomplete (an interrupted `granp prepare`?)"),
+    (
+        "no summary (interrupted)",
+        lambda d, o: (d / "summary.json").unlink(),
+        "incomplete (an interrupted `granp prepare`?)",
+    ),
 ]
 
 
@@ -257,13 +265,17 @@ def test_resume_and_reuse_refuse_other_data(tiny_run, other_prepared, tmp_path, 
     with pytest.raises(GranpError, match="trained on other data"):
         finished_checkpoint(copy, cfg, PreparedData(other_prepared).sha256)
     with pytest.raises(GranpError, match=r"other options \(max_epochs\)"):
-        finished_checkpoint(copy, TrainConfig.load(tiny_run["cfg"], max_epochs=3), PreparedData(tiny_run["data"]).sha256)
+        finished_checkpoint(
+            copy, TrainConfig.load(tiny_run["cfg"], max_epochs=3), PreparedData(tiny_run["data"]).sha256
+        )
 
 
 def test_report_without_its_benchmark_json_is_one_line(tiny_run, tmp_path, capsys):
     run = tmp_path / "run"
     shutil.copytree(tiny_run["out"], run)
-    assert main(["evaluate", "--model", "cv", "--data", str(tiny_run["data"]), "--json", str(run / "eval_cv.json")]) == 0
+    assert (
+        main(["evaluate", "--model", "cv", "--data", str(tiny_run["data"]), "--json", str(run / "eval_cv.json")]) == 0
+    )
     capsys.readouterr()
     assert main(["report", "--run", str(run), "--benchmark", str(tmp_path / "nothing")]) == 2
     _one_line_error(capsys, "benchmark.json: not found")

@@ -16,14 +16,16 @@ import torch
 
 from granp.atomic import atomic_path
 from granp.datasets.prepared import PreparedData
-from granp.models.cv import cv_extrapolation
-from granp.runs import load_checkpoint
 from granp.evaluate import evaluate
 from granp.metrics.trajectory import HORIZONS_S
+from granp.models.cv import cv_extrapolation
 from granp.models.granp import ABLATIONS
+from granp.runs import load_checkpoint
 
 
-def run_ablation(ckpt: str | Path, data: str | Path, out: str | Path, split: str = "test", seed: int = 0, log=print) -> dict:
+def run_ablation(
+    ckpt: str | Path, data: str | Path, out: str | Path, split: str = "test", seed: int = 0, log=print
+) -> dict:
     out = Path(out)
     rows = []
     for kind in (None, *ABLATIONS):
@@ -44,7 +46,11 @@ def format_ablation(result: dict) -> str:
     """Markdown: NLL per horizon, the NLL cost of each ablation at 5 s, RMSE and coverage at 5 s."""
     rows = result["evaluations"]
     full = rows[0]
-    head = "| ablation | " + " | ".join(f"NLL {h} s" for h in HORIZONS_S) + " | NLL cost at 5 s | RMSE 5 s (m) | coverage95 5 s |"
+    head = (
+        "| ablation | "
+        + " | ".join(f"NLL {h} s" for h in HORIZONS_S)
+        + " | NLL cost at 5 s | RMSE 5 s (m) | coverage95 5 s |"
+    )
     lines = [
         f"GRANP (`context: {result['context']}`), {result['split']} split of `{result['data']}` "
         f"({full['n_samples']} samples); NLL in nats (m)",
@@ -55,7 +61,9 @@ def format_ablation(result: dict) -> str:
     for r in rows:
         cost = r["nll_nats_m"][-1] - full["nll_nats_m"][-1]
         nll = " | ".join(f"{v:.3f}" for v in r["nll_nats_m"])
-        lines.append(f"| {r['ablation'] or 'none'} | {nll} | {cost:+.3f} | {r['rmse_m'][-1]:.3f} | {r['coverage95'][-1]:.3f} |")
+        lines.append(
+            f"| {r['ablation'] or 'none'} | {nll} | {cost:+.3f} | {r['rmse_m'][-1]:.3f} | {r['coverage95'][-1]:.3f} |"
+        )
     a = result["context_adaptation"]
     lines += ["", "Targets by how badly constant velocity did in their scene's context (RMS of the observed 5 s errors of the "
               "scene's windows); predicted spread sqrt(trace cov) and actual RMSE at 5 s, in metres:", "",

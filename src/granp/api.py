@@ -32,7 +32,7 @@ class Predictor:
         self.protocol = Protocol(**module.hparams.protocol)
 
     @classmethod
-    def load(cls, ckpt: str | Path, device: str | None = None) -> "Predictor":
+    def load(cls, ckpt: str | Path, device: str | None = None) -> Predictor:
         """`device`: where the model runs (auto, the default: cuda if this machine has one, else cpu)."""
         from granp.runs import load_checkpoint
 
@@ -81,7 +81,9 @@ class Predictor:
         if vehicles is not None:
             rows = rows[np.isin(f["vehicle"][rows], np.asarray(list(vehicles)))]
         if not len(rows):
-            raise GranpError(f"recording {rec.id}, frame {frame}: no vehicle with a full {(proto.hist_steps - 1) / proto.rate_hz:g} s history")
+            raise GranpError(
+                f"recording {rec.id}, frame {frame}: no vehicle with a full {(proto.hist_steps - 1) / proto.rate_hz:g} s history"
+            )
         ptr, nbr_row, nbr_cell = neighbours_in_grid(f, rows.astype(np.int32), proto)
         samples = {
             "row": rows.astype(np.int32),
@@ -106,4 +108,3 @@ class Predictor:
             cov_xy = cov[i].numpy()[:, ::-1, ::-1].copy()
             out[int(f["vehicle"][r])] = {"frames": frame + steps, "mean_xy": mean_xy, "cov_xy": cov_xy}
         return out
-

@@ -41,8 +41,8 @@ from granp.atomic import atomic_path
 from granp.config import TrainConfig
 from granp.errors import GranpError
 from granp.metrics.trajectory import HORIZONS_S
-from granp.training.budget import BUDGET_ARGS, full_budget
 from granp.table import finite, fmt, inference_row, markdown, table_one, training_rows
+from granp.training.budget import BUDGET_ARGS, full_budget
 
 SCHEMA = "granp.benchmark/2"
 CONFIG_ENV = "GRANP_BENCHMARK_CONFIGS"
@@ -90,7 +90,9 @@ def read_overrides(path: str | Path | None) -> dict:
     for name, values in loaded.items():
         bad = sorted(set(values) & {*BUDGET_ARGS, "seed", "model"})
         if bad:
-            raise GranpError(f"{path}: {name}: option '{bad[0]}' cannot be overridden (the benchmark sets it for every model)")
+            raise GranpError(
+                f"{path}: {name}: option '{bad[0]}' cannot be overridden (the benchmark sets it for every model)"
+            )
     return loaded
 
 
@@ -113,7 +115,14 @@ def trained_checkpoint(data: str | Path, run: Path, cfg: TrainConfig, data_sha25
     """Train `cfg` into `run` unless a run finished with the same configuration, budget, seed and data is
     there (and its checkpoint still fits the model's code); an unfinished one with the same settings
     resumes. Another run is moved aside to `run`.replaced-N (kept, never deleted) and `cfg` trained afresh."""
-    from granp.runs import CONFIG_NAME, check_resumable, finished_checkpoint, load_checkpoint, resume_checkpoint, run_info
+    from granp.runs import (
+        CONFIG_NAME,
+        check_resumable,
+        finished_checkpoint,
+        load_checkpoint,
+        resume_checkpoint,
+        run_info,
+    )
     from granp.training.train import train
 
     try:
@@ -172,9 +181,13 @@ def evaluations(name: str, data, ckpt: Path | None, seed: int, keep: Path | None
         if kept.get("key") == key:
             out[subset] = kept["result"]
             continue
-        log(f"{name}, seed {seed}: evaluating on the {'test split' if subset == 'test' else 'test samples with an ego'}")
+        log(
+            f"{name}, seed {seed}: evaluating on the {'test split' if subset == 'test' else 'test samples with an ego'}"
+        )
         with inference_threads(INFERENCE_THREADS):
-            out[subset] = evaluate(name, data, "test", ckpt, batch_size=INFERENCE_BATCH, seed=seed, ego_only=subset == "ego")
+            out[subset] = evaluate(
+                name, data, "test", ckpt, batch_size=INFERENCE_BATCH, seed=seed, ego_only=subset == "ego"
+            )
         if path is not None:
             write_json({"key": key, "result": out[subset]}, path)
     return out
@@ -213,14 +226,18 @@ def aggregate(name: str, runs: list[dict]) -> dict:
         entry[key], entry[f"{key}_std"] = _mean_std([e.get(key) for e in evals])
     extras = {}
     for key, value in first.items():
-        if key in STANDARD_KEYS or not (finite(value) or (isinstance(value, list) and value and all(finite(v) for v in value))):
+        if key in STANDARD_KEYS or not (
+            finite(value) or (isinstance(value, list) and value and all(finite(v) for v in value))
+        ):
             continue
         mean, std = _mean_std([e.get(key) for e in evals])
         if mean is not None:
             extras[key] = {"mean": mean, "std": std}
     entry["extras"] = extras
     entry["notes"] = sorted({e["note"] for e in evals if e.get("note")})
-    entry["used"] = {k: [(r.get("used") or {}).get(k) for r in runs] for k in ("steps", "samples_seen", "epochs", "stopped_by")}
+    entry["used"] = {
+        k: [(r.get("used") or {}).get(k) for r in runs] for k in ("steps", "samples_seen", "epochs", "stopped_by")
+    }
     entry["used"]["batch_size"] = [r.get("batch_size") for r in runs]
     entry["runs"] = runs
     return entry
@@ -287,7 +304,12 @@ def run_benchmark(data, models: list[str], out, seeds: list[int] = (0,), budget:
             info = {"used": (run_info(run_dir) or {}).get("used"), "batch_size": cfg.batch_size}
         ev = evaluations(name, data, ckpt, seed, run_dir, log)
         log(f"{name}, seed {seed}: {summary_line(ev['test'])}")
-        common = {"seed": seed, "run": str(run_dir) if run_dir else None, "checkpoint": str(ckpt) if ckpt else None, **info}
+        common = {
+            "seed": seed,
+            "run": str(run_dir) if run_dir else None,
+            "checkpoint": str(ckpt) if ckpt else None,
+            **info,
+        }
         per_model[name].append({**common, "evaluation": ev["test"]})
         ego[name].append({**common, "evaluation": ev["ego"]})
     summary = {
@@ -302,8 +324,10 @@ def run_benchmark(data, models: list[str], out, seeds: list[int] = (0,), budget:
         "train_configs": train_configs,
         "granp_version": granp.__version__,
         "models": [aggregate(n, per_model[n]) for n in models],
-        "ego_subset": {"description": "test samples that have an ego (granp.datasets.ego)",
-                       "models": [aggregate(n, ego[n]) for n in models]},  # fmt: skip
+        "ego_subset": {
+            "description": "test samples that have an ego (granp.datasets.ego)",
+            "models": [aggregate(n, ego[n]) for n in models],
+        },  # fmt: skip
     }
     with atomic_path(out / "benchmark.json") as tmp:
         tmp.write_text(json.dumps(summary, indent=2) + "\n")
@@ -326,7 +350,9 @@ def read_benchmark(folder: str | Path) -> dict:
         raise GranpError(f"{path}: not valid JSON ({exc})") from None
     if not isinstance(summary, dict) or summary.get("schema") != SCHEMA:
         found = summary.get("schema") if isinstance(summary, dict) else None
-        raise GranpError(f"{path}: schema {found!r}, expected {SCHEMA!r} (docs/benchmark_schema.md); rerun `granp benchmark`")
+        raise GranpError(
+            f"{path}: schema {found!r}, expected {SCHEMA!r} (docs/benchmark_schema.md); rerun `granp benchmark`"
+        )
     for key in ("models", "ego_subset", "seeds"):
         if key not in summary:
             raise GranpError(f"{path}: no '{key}' (docs/benchmark_schema.md)")
@@ -359,15 +385,28 @@ def format_markdown(summary: dict) -> str:
     header, rows = table_one(results)
     lines.append(markdown(header, rows + [inference_row(results)]))
     if not summary.get("ckpt_dir"):
-        lines += ["", "## Training used (per seed; one value: the same for every seed)", "", markdown(["Training", "", *header[2:]], training_rows(results))]
+        lines += [
+            "",
+            "## Training used (per seed; one value: the same for every seed)",
+            "",
+            markdown(["Training", "", *header[2:]], training_rows(results)),
+        ]
     ego = (summary.get("ego_subset") or {}).get("models")
     if ego:
-        lines += ["", f"## Test samples with an ego ({ego[0]['n_samples']} samples, the subset PiP is comparable on)", ""]
+        lines += [
+            "",
+            f"## Test samples with an ego ({ego[0]['n_samples']} samples, the subset PiP is comparable on)",
+            "",
+        ]
         header, rows = table_one(ego)
         lines.append(markdown(header, rows))
     horizons = results[0].get("horizons_s", HORIZONS_S) if results else HORIZONS_S
     for r in results:
-        per_h = {k: v for k, v in r.get("extras", {}).items() if isinstance(v["mean"], list) and len(v["mean"]) == len(horizons)}
+        per_h = {
+            k: v
+            for k, v in r.get("extras", {}).items()
+            if isinstance(v["mean"], list) and len(v["mean"]) == len(horizons)
+        }
         scalars = {k: v for k, v in r.get("extras", {}).items() if not isinstance(v["mean"], list)}
         if not per_h and not scalars:
             continue
@@ -380,7 +419,11 @@ def format_markdown(summary: dict) -> str:
             lines += ["| Figure | " + " | ".join(f"{h} s" for h in horizons) + " |", "|---|" + "---:|" * len(horizons)]
             for k, v in per_h.items():
                 stds = v["std"] or [None] * len(v["mean"])
-                lines.append(f"| {EXTRA_LABELS.get(k, k)} (`{k}`) | " + " | ".join(cell(m, s) for m, s in zip(v["mean"], stds)) + " |")
+                lines.append(
+                    f"| {EXTRA_LABELS.get(k, k)} (`{k}`) | "
+                    + " | ".join(cell(m, s) for m, s in zip(v["mean"], stds))
+                    + " |"
+                )
             lines.append("")
         if scalars:
             lines += ["| Figure | Value |", "|---|---:|"]
@@ -389,7 +432,12 @@ def format_markdown(summary: dict) -> str:
     notes = [(r["model"], t) for r in results for t in r.get("notes", [])]
     if notes:
         lines += ["", "## Notes", ""] + [f"- **{m}**: {t}" for m, t in notes]
-    runs = [(r["model"], x["seed"], x["run"] or x["checkpoint"]) for r in results for x in r.get("runs", []) if x.get("run") or x.get("checkpoint")]
+    runs = [
+        (r["model"], x["seed"], x["run"] or x["checkpoint"])
+        for r in results
+        for x in r.get("runs", [])
+        if x.get("run") or x.get("checkpoint")
+    ]
     if runs:
         lines += ["", "## Runs", ""] + [f"- **{m}**, seed {s}: `{p}`" for m, s, p in runs]
     return "\n".join(lines) + "\n"

@@ -35,7 +35,11 @@ COMMANDS = (
     ("train", "train a model on a prepared dataset", train),
     ("evaluate", "RMSE, NLL and 95 %% coverage of a model at 1-5 s", evaluate),
     ("ablate", "GRANP's neural process part by part: evaluations with r*, z or the context knocked out", ablate),
-    ("benchmark", "train (or load) and evaluate several models on one prepared dataset: the paper's Table I", benchmark),
+    (
+        "benchmark",
+        "train (or load) and evaluate several models on one prepared dataset: the paper's Table I",
+        benchmark,
+    ),
     ("report", "write RUN_DIR/report.md: metrics table and figures of a run", report),
     ("plot", "the paper's figures for a checkpoint: uncertainty, attention, calibration", plot),
     ("sweep", "sensitivity analysis: train and evaluate GRANP for every hidden size x heads", sweep),

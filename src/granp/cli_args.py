@@ -49,7 +49,9 @@ def add_budget_arguments(p: argparse.ArgumentParser, defaults: dict | None = Non
     def said(key: str, otherwise: str) -> str:
         if d.get(key) is not None:
             return f"default {d[key]}"
-        return otherwise if defaults is not None else f"default: the config's, else {otherwise.removeprefix('default: ')}"
+        return (
+            otherwise if defaults is not None else f"default: the config's, else {otherwise.removeprefix('default: ')}"
+        )
 
     g = p.add_argument_group("budget (training stops at whichever limit comes first)")
     g.add_argument("--max-steps", type=positive_int, default=d.get("max_steps"),
@@ -74,7 +76,9 @@ def seed_list(text: str) -> list[int]:
     try:
         values = [seed(v) for v in text.split(",") if v.strip()]
     except (ValueError, argparse.ArgumentTypeError):
-        raise argparse.ArgumentTypeError(f"expected comma-separated seeds in 0 .. 2^32 - 1, e.g. 0,1,2, got '{text}'") from None
+        raise argparse.ArgumentTypeError(
+            f"expected comma-separated seeds in 0 .. 2^32 - 1, e.g. 0,1,2, got '{text}'"
+        ) from None
     if not values:
         raise argparse.ArgumentTypeError(f"expected at least one seed, got '{text}'")
     return values

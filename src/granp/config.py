@@ -77,7 +77,7 @@ class TrainConfig:
         self.options = asdict(model_options(self.model, self.options))
 
     @classmethod
-    def load(cls, path: str | Path | None = None, options: dict | None = None, **overrides) -> "TrainConfig":
+    def load(cls, path: str | Path | None = None, options: dict | None = None, **overrides) -> TrainConfig:
         values: dict = {}
         if path is not None:
             path = Path(path)
@@ -161,7 +161,11 @@ def check_trainer_options(cfg) -> None:
     one_of("accelerator", cfg.accelerator, ["auto", "gpu", *sorted(AcceleratorRegistry.available_accelerators())])
     one_of("strategy", cfg.strategy, ["auto", *StrategyRegistry.available_strategies()])
     cfg.precision = str(cfg.precision)  # YAML and Lightning's docs write 32, 16 as numbers
-    one_of("precision", cfg.precision, [*typing.get_args(_PRECISION_INPUT_STR_ALIAS), *typing.get_args(_PRECISION_INPUT_STR)])
+    one_of(
+        "precision",
+        cfg.precision,
+        [*typing.get_args(_PRECISION_INPUT_STR_ALIAS), *typing.get_args(_PRECISION_INPUT_STR)],
+    )
     devices = cfg.devices
     if isinstance(devices, str) and devices != "auto":
         try:  # "2" (a count), "0,1" (device indices) or "-1" (all)
@@ -169,7 +173,9 @@ def check_trainer_options(cfg) -> None:
         except ValueError:
             parts = []
         if not parts or (len(parts) == 1 and parts[0] < -1) or (len(parts) > 1 and min(parts) < 0):
-            raise GranpError(f"option 'devices': expected auto, a number of devices, -1 (all) or indices such as 0,1, got {devices!r}")
+            raise GranpError(
+                f"option 'devices': expected auto, a number of devices, -1 (all) or indices such as 0,1, got {devices!r}"
+            )
         if "," not in devices:
             cfg.devices = parts[0]
     if isinstance(cfg.devices, int) and (cfg.devices == 0 or cfg.devices < -1):

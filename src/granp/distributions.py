@@ -32,7 +32,7 @@ class BivariateGaussian:
 
     def nll(self, y: torch.Tensor) -> torch.Tensor:
         """Negative log density in nats (per point)."""
-        log_det = 2 * torch.log(self.sigma).sum(-1) + torch.log1p(-self.rho**2)
+        log_det = 2 * torch.log(self.sigma).sum(-1) + torch.log1p(-(self.rho**2))
         return 0.5 * (self.mahalanobis2(y) + log_det) + LOG_2PI
 
     def inside(self, y: torch.Tensor, chi2_quantile: float = CHI2_2DOF_95) -> torch.Tensor:
@@ -40,7 +40,7 @@ class BivariateGaussian:
         return self.mahalanobis2(y) <= chi2_quantile
 
     @staticmethod
-    def from_cov(mean: torch.Tensor, cov: torch.Tensor) -> "BivariateGaussian":
+    def from_cov(mean: torch.Tensor, cov: torch.Tensor) -> BivariateGaussian:
         sx = cov[..., 0, 0].clamp_min(1e-12).sqrt()
         sy = cov[..., 1, 1].clamp_min(1e-12).sqrt()
         rho = (cov[..., 0, 1] / (sx * sy)).clamp(-0.999, 0.999)

@@ -83,7 +83,14 @@ def evaluate(model: str, data: str | Path, split: str = "test", ckpt: str | Path
     # A model without a likelihood (S-GAN) has its figures computed, but tables show none (granp.table).
     extra["likelihood"] = net.has_likelihood
     extra["inference"] = {"batch_size": batch_size, "threads": torch.get_num_threads(), "warmup_batches": 1}
-    result = {"model": model, "split": split, "n_samples": len(ds), "horizons_s": HORIZONS_S, **metrics.compute(), **extra}
+    result = {
+        "model": model,
+        "split": split,
+        "n_samples": len(ds),
+        "horizons_s": HORIZONS_S,
+        **metrics.compute(),
+        **extra,
+    }
     if ego_only:
         result["subset"] = "samples with an ego (granp.datasets.ego)"
     result["inference_ms_per_1000"] = round(1000 * elapsed / len(ds) * 1000, 2)

@@ -20,24 +20,52 @@ from granp.errors import GranpError
 
 # name: (shape, dtype, meaning); H = history steps (16), F = future steps (25).
 INPUTS = {
-    "hist": (("B", "H", 4), "float32", "target history: lat, lon (m, relative to the target at t), speed (m/s), acc (m/s^2)"),
-    "nbr_hist": (("B", "N", "H", 4), "float32", "neighbour histories, same features and frame; zero where nbr_mask is false"),
+    "hist": (
+        ("B", "H", 4),
+        "float32",
+        "target history: lat, lon (m, relative to the target at t), speed (m/s), acc (m/s^2)",
+    ),
+    "nbr_hist": (
+        ("B", "N", "H", 4),
+        "float32",
+        "neighbour histories, same features and frame; zero where nbr_mask is false",
+    ),
     "nbr_step_mask": (("B", "N", "H"), "bool", "a neighbour has a recorded state at that history step"),
     "nbr_mask": (("B", "N"), "bool", "the neighbour slot is used (the used slots come first)"),
     "nbr_cell": (("B", "N", 2), "int64", "the neighbour's grid cell: longitudinal index, lateral index"),
     "adj": (("B", "H", "N+1", "N+1"), "float32", "RBF edge weights per history step, node 0 the target"),
     "scene": (("B",), "int64", "scene context: the target's scene, an index into the S scenes"),
-    "point": (("B", 3), "float32", "scene context: the target's lon, lat (m, absolute in the travel frame) and 5 Hz step k at t"),
+    "point": (
+        ("B", 3),
+        "float32",
+        "scene context: the target's lon, lat (m, absolute in the travel frame) and 5 Hz step k at t",
+    ),
     "vehicle": (("B",), "int64", "scene context: the target's vehicle id"),
-    "ctx_hist": (("S", "M", "H", 4), "float32", "scene context: a window (a vehicle at a reference step before t): its history, relative to its position there"),
-    "ctx_fut": (("S", "M", "F", 2), "float32", "scene context: the window's future after its reference step, same frame, zero where not observed by t"),
+    "ctx_hist": (
+        ("S", "M", "H", 4),
+        "float32",
+        "scene context: a window (a vehicle at a reference step before t): its history, relative to its position there",
+    ),
+    "ctx_fut": (
+        ("S", "M", "F", 2),
+        "float32",
+        "scene context: the window's future after its reference step, same frame, zero where not observed by t",
+    ),
     "ctx_fut_mask": (("S", "M", "F"), "bool", "scene context: the window's future step is observed (not after t)"),
     "ctx_mask": (("S", "M"), "bool", "scene context: the window slot is used (the used slots come first)"),
-    "ctx_point": (("S", "M", 3), "float32", "scene context: the window's lon, lat (m, absolute) and step k at its reference step"),
+    "ctx_point": (
+        ("S", "M", 3),
+        "float32",
+        "scene context: the window's lon, lat (m, absolute) and step k at its reference step",
+    ),
     "ctx_vehicle": (("S", "M"), "int64", "scene context: the window's vehicle id"),
 }
 OUTPUTS = {
-    "mean_m": (("B", "F", 2), "float32", "predicted position (lat, lon) per future step, metres, relative to the target at t"),
+    "mean_m": (
+        ("B", "F", 2),
+        "float32",
+        "predicted position (lat, lon) per future step, metres, relative to the target at t",
+    ),
     "sigma_m": (("B", "F", 2), "float32", "standard deviation of lat and lon per future step, metres"),
     "rho": (("B", "F"), "float32", "correlation of lat and lon per future step"),
 }
@@ -160,7 +188,9 @@ def export_onnx(ckpt: str | Path, out: str | Path) -> dict:
                          "whose prediction is one bivariate Gaussian per step")  # fmt: skip
     unknown = [k for k in probe.read if k not in INPUTS]
     if unknown:
-        raise GranpError(f"{ckpt}: a {kind} model reads '{unknown[0]}', which granp export does not provide as an input")
+        raise GranpError(
+            f"{ckpt}: a {kind} model reads '{unknown[0]}', which granp export does not provide as an input"
+        )
     names = [n for n in INPUTS if n in probe.read]
     net = _predictor(model, names)
     args = tuple(trace[n] for n in names)
@@ -169,10 +199,14 @@ def export_onnx(ckpt: str | Path, out: str | Path) -> dict:
     try:
         with torch.no_grad():
             program = torch.export.export(net, args, dynamic_shapes=(_dynamic_shapes(names),), strict=True)
-            onnx_program = torch.onnx.export(program, input_names=names, output_names=list(OUTPUTS), dynamo=True, verbose=False)
+            onnx_program = torch.onnx.export(
+                program, input_names=names, output_names=list(OUTPUTS), dynamo=True, verbose=False
+            )
     except Exception as exc:  # torch.export and the ONNX translation raise many kinds; the first line says what
         first = next((line for line in str(exc).splitlines() if line.strip()), "")
-        raise GranpError(f"{ckpt}: a {kind} model cannot be exported to ONNX ({type(exc).__name__}: {first[:200]})") from None
+        raise GranpError(
+            f"{ckpt}: a {kind} model cannot be exported to ONNX ({type(exc).__name__}: {first[:200]})"
+        ) from None
     finally:
         torch.distributions.Distribution.set_default_validate_args(validate)
     proto = onnx_program.model_proto
@@ -185,7 +219,9 @@ def export_onnx(ckpt: str | Path, out: str | Path) -> dict:
         onnx.save(proto, tmp)
         diff = max_difference(tmp, net, example_batch(protocol, _CHECK_SIZES, seed=1), names, onnxruntime)
         if not diff <= 1e-4:
-            raise GranpError(f"{ckpt}: the ONNX model differs from PyTorch by {diff:.2g} on a check batch; nothing written")
+            raise GranpError(
+                f"{ckpt}: the ONNX model differs from PyTorch by {diff:.2g} on a check batch; nothing written"
+            )
     return {"out": str(out), "model": kind, "inputs": names, "outputs": list(OUTPUTS), "max_abs_diff": diff}
 
 

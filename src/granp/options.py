@@ -47,7 +47,6 @@ def check_types(obj) -> None:
         object.__setattr__(obj, f.name, value)
 
 
-
 def require(obj, name: str, ok: bool, need: str) -> None:
     """One line naming the option when `ok` is false: option 'NAME': must be NEED, got VALUE."""
     if not ok:

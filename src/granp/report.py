@@ -66,7 +66,9 @@ def render_html(blocks, title: str) -> str:
 
 def _read_json(path: Path, made_by: str | None = None) -> dict:
     if not path.is_file():
-        raise GranpError(f"{path}: not found" + (f"; is {path.parent} a folder made by `{made_by}`?" if made_by else ""))
+        raise GranpError(
+            f"{path}: not found" + (f"; is {path.parent} a folder made by `{made_by}`?" if made_by else "")
+        )
     try:
         return json.loads(path.read_text())
     except (json.JSONDecodeError, UnicodeDecodeError) as exc:
@@ -108,9 +110,12 @@ def write_report(run: str | Path, benchmark: str | Path | None = None, sweep: st
     blocks: list = [
         ("h1", title),
         ("p", f"Data: `{info['data']}`; checkpoint: `{ckpt}`; test split, {results[0]['n_samples']} samples."),
-        ("p", "GRANP's figures use the decoder's Gaussian with z at the mean of q(z | context), the context being "
-              "training-split pairs stored in the checkpoint; constant velocity (cv) has a Gaussian spread per "
-              "horizon fitted on the training split. Per-sample averaging:"),  # fmt: skip
+        (
+            "p",
+            "GRANP's figures use the decoder's Gaussian with z at the mean of q(z | context), the context being "
+            "training-split pairs stored in the checkpoint; constant velocity (cv) has a Gaussian spread per "
+            "horizon fitted on the training split. Per-sample averaging:",
+        ),  # fmt: skip
         ("table", *table_one(results)),
         ("p", "Per-agent averaging (PiP's default):"),
         ("table", *table_one([{**r["agent"], "model": r["model"]} for r in results])),
@@ -127,15 +132,21 @@ def write_report(run: str | Path, benchmark: str | Path | None = None, sweep: st
                    ("table", *table_one(ego))]  # fmt: skip
         figure = Path(benchmark) / "benchmark.png"
         if figure.is_file():
-            blocks.append(("img", figure, "RMSE and NLL against horizon, mean over seeds, band: ± one standard deviation"))
+            blocks.append(
+                ("img", figure, "RMSE and NLL against horizon, mean over seeds, band: ± one standard deviation")
+            )
     blocks.append(("h2", "Predictions on two test cases"))
     png = case_figure(model, split, figs / "cases", name)[0]
-    blocks.append(("img", png, "history (grey), ground truth (yellow), predicted mean (red dashed), 95 % ellipses at 1-5 s"))
+    blocks.append(
+        ("img", png, "history (grey), ground truth (yellow), predicted mean (red dashed), 95 % ellipses at 1-5 s")
+    )
     blocks.append(("h2", "Uncertainty of two test cases (Fig. 2)"))
     for case in CASES:
         idx = pick_case(split, case)
         png = uncertainty_figure(model, split, idx, figs / f"uncertainty_{case}", f"{name}: {case}")[0]
-        blocks.append(("img", png, f"{case}: history (grey), prediction (red), ground truth (yellow), 95 % region (pink)"))
+        blocks.append(
+            ("img", png, f"{case}: history (grey), prediction (red), ground truth (yellow), 95 % region (pink)")
+        )
     blocks.append(("h2", "GAT attention (Fig. 3)"))
     if not model.has_graph_attention:
         blocks.append(("p", f"{model.__class__.__name__} has no graph attention to draw."))

@@ -48,8 +48,10 @@ def read_checkpoint(path: str | Path) -> dict:
     except pickle.UnpicklingError as exc:
         found = re.search(r"GLOBAL (\S+)", str(exc))
         what = f"it needs {found.group(1)}" if found else " ".join(str(exc).split())[:120]
-        raise GranpError(f"{path}: refused: the checkpoint holds more than weights and plain data ({what}); "
-                         "granp loads weights only, so such a file cannot run code") from None
+        raise GranpError(
+            f"{path}: refused: the checkpoint holds more than weights and plain data ({what}); "
+            "granp loads weights only, so such a file cannot run code"
+        ) from None
     except (RuntimeError, EOFError, OSError, ValueError, zipfile.BadZipFile) as exc:
         raise GranpError(f"{path}: not a granp checkpoint ({' '.join(str(exc).split())[:160]})") from None
     hp = ckpt.get("hyper_parameters") if isinstance(ckpt, dict) else None
@@ -72,7 +74,9 @@ def resolve_device(device: str | None = None):
     try:
         resolved = torch.device(device)
     except (RuntimeError, TypeError) as exc:
-        raise GranpError(f"device '{device}': not a device name such as cpu, cuda, cuda:1 ({' '.join(str(exc).split())[:120]})") from None
+        raise GranpError(
+            f"device '{device}': not a device name such as cpu, cuda, cuda:1 ({' '.join(str(exc).split())[:120]})"
+        ) from None
     if resolved.type == "cuda" and not torch.cuda.is_available():
         raise GranpError(f"device '{device}': this machine has no CUDA GPU (use cpu or auto)")
     if resolved.type == "cuda" and resolved.index is not None and resolved.index >= torch.cuda.device_count():
@@ -80,7 +84,9 @@ def resolve_device(device: str | None = None):
     return resolved
 
 
-def load_checkpoint(path: str | Path, model: str | None = None, needs_graph_attention: bool = False, device: str | None = "cpu"):
+def load_checkpoint(
+    path: str | Path, model: str | None = None, needs_graph_attention: bool = False, device: str | None = "cpu"
+):
     """The LitModel of a checkpoint, on `device` (see resolve_device; default the CPU), in eval mode.
 
     `model` refuses a checkpoint of another model; `needs_graph_attention` one of a model without
@@ -158,7 +164,9 @@ def check_resumable(out: Path, cfg, data_sha256: str) -> Path:
 def check_same_data(out: Path, data_sha256: str) -> None:
     info = run_info(out) or {}
     if "data_sha256" not in info:
-        raise GranpError(f"{out / RUN_INFO}: records no data hash (made by an older granp); use another --out or remove {out}")
+        raise GranpError(
+            f"{out / RUN_INFO}: records no data hash (made by an older granp); use another --out or remove {out}"
+        )
     if info["data_sha256"] != data_sha256:
         raise GranpError(f"{out}: was trained on other data (data hash {str(info.get('data_sha256'))[:16]}, "
                          f"now {data_sha256[:16]}); use the same --data or another --out")  # fmt: skip
@@ -177,7 +185,12 @@ def write_run(out: Path, cfg, data: str | Path, data_sha256: str) -> None:
 
     out.mkdir(parents=True, exist_ok=True)
     cfg.save(out / CONFIG_NAME)
-    info = {"data": str(Path(data).resolve()), "data_sha256": data_sha256, "granp_version": __version__, "finished": False}
+    info = {
+        "data": str(Path(data).resolve()),
+        "data_sha256": data_sha256,
+        "granp_version": __version__,
+        "finished": False,
+    }
     with atomic_path(out / RUN_INFO) as tmp:
         tmp.write_text(json.dumps(info, indent=2) + "\n")
 
@@ -267,6 +280,7 @@ class ResumePoints(Callback):
         import threading
 
         if threading.current_thread() is threading.main_thread():
+
             def on_sigint(signum, frame):
                 if self._stop:
                     raise KeyboardInterrupt

@@ -33,7 +33,9 @@ def run_sweep(data: str | Path, hidden: list[int], heads: list[int], out: str | 
     out = Path(out)
     bad = [(h, k) for h in hidden for k in heads if h % k]  # checked before any run is trained
     if bad:
-        raise GranpError(f"hidden size {bad[0][0]} is not divisible by {bad[0][1]} heads (the cross-attention needs it)")
+        raise GranpError(
+            f"hidden size {bad[0][0]} is not divisible by {bad[0][1]} heads (the cross-attention needs it)"
+        )
     trainer, budget = trainer or {}, full_budget(budget)
     check_hardware(TrainConfig(seed=seed, **budget, **trainer))  # before any run is trained
     data_sha256 = PreparedData(data).sha256
@@ -87,9 +89,23 @@ def sweep_figure(sweep: dict, out_stem: Path) -> list[Path]:
     fig, axes = plt.subplots(2, 2, figsize=(11, 7.5))
     panels = [
         (axes[0, 0], "heads", "rmse_m", "RMSE (m)", [r for r in runs if r["hidden"] == h_fix], f"hidden {h_fix}"),
-        (axes[0, 1], "heads", "nll_nats_m", "NLL (nats, m)", [r for r in runs if r["hidden"] == h_fix], f"hidden {h_fix}"),
+        (
+            axes[0, 1],
+            "heads",
+            "nll_nats_m",
+            "NLL (nats, m)",
+            [r for r in runs if r["hidden"] == h_fix],
+            f"hidden {h_fix}",
+        ),
         (axes[1, 0], "hidden", "rmse_m", "RMSE (m)", [r for r in runs if r["heads"] == k_fix], f"{k_fix} heads"),
-        (axes[1, 1], "hidden", "nll_nats_m", "NLL (nats, m)", [r for r in runs if r["heads"] == k_fix], f"{k_fix} heads"),
+        (
+            axes[1, 1],
+            "hidden",
+            "nll_nats_m",
+            "NLL (nats, m)",
+            [r for r in runs if r["heads"] == k_fix],
+            f"{k_fix} heads",
+        ),
     ]
     for (ax, xkey, ykey, ylabel, sel, fixed), letter in zip(panels, "abcd"):
         sel = sorted(sel, key=lambda r: r[xkey])

@@ -41,7 +41,9 @@ def row(label: str, time: str, values: list, digits: int, best: str | None, stds
     """One row's cells; `best` is "min", "target95" (closest to 0.95) or None (nothing marked); `stds`:
     a standard deviation per value, shown as "value ± std" (best still chosen on the values)."""
     shown = [fmt(v, digits) for v in values]
-    scored = [(float(s) if best == "min" else abs(float(s) - 0.95)) if finite(v) else None for v, s in zip(values, shown)]
+    scored = [
+        (float(s) if best == "min" else abs(float(s) - 0.95)) if finite(v) else None for v, s in zip(values, shown)
+    ]
     present = [s for s in scored if s is not None]
     marks = [False] * len(values)
     if best and len(present) > 1:
@@ -74,13 +76,18 @@ def table_one(results: list[dict]) -> tuple[list[str], list[list[str]]]:
 def inference_row(results: list[dict]) -> list[str]:
     """Inference time per 1000 samples (granp.evaluate measures it; mean ± std over seeds where given)."""
     values = [r.get("inference_ms_per_1000") for r in results]
-    stds = [r.get("inference_ms_per_1000_std") for r in results] if any("inference_ms_per_1000_std" in r for r in results) else None
+    stds = (
+        [r.get("inference_ms_per_1000_std") for r in results]
+        if any("inference_ms_per_1000_std" in r for r in results)
+        else None
+    )
     return row("Inference (ms per 1000 samples)", "", values, 1, None, stds)
 
 
 def training_rows(results: list[dict]) -> list[list[str]]:
     """What each model's training used (a benchmark entry's `used`: one value per seed, shown once when
     every seed's is the same), one row per figure."""
+
     def cell(r, key):
         values = [v for v in (r.get("used") or {}).get(key, []) if v is not None]
         if not values:

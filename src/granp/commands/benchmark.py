@@ -20,9 +20,15 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "session; an interrupted benchmark resumes."
     )
     p.add_argument("--data", required=True, help="prepared dataset folder")
-    p.add_argument("--models", default="cv,slstm,cslstm,nlslstm,pip,sgan,granp,granp-paper", help="comma-separated model names (default: Table I, cv and both GRANP variants)")
+    p.add_argument(
+        "--models",
+        default="cv,slstm,cslstm,nlslstm,pip,sgan,granp,granp-paper",
+        help="comma-separated model names (default: Table I, cv and both GRANP variants)",
+    )
     p.add_argument("--out", required=True, help="output folder")
-    p.add_argument("--seeds", type=seed_list, default=[0], help="comma-separated seeds, one run per model and seed (default 0)")
+    p.add_argument(
+        "--seeds", type=seed_list, default=[0], help="comma-separated seeds, one run per model and seed (default 0)"
+    )
     p.add_argument("--overrides", default=None, metavar="YAML",
                    help="model name -> options changed for this benchmark (e.g. a pre-training schedule that fits the "
                    "budget); recorded in benchmark.json")  # fmt: skip

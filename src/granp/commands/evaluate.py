@@ -12,7 +12,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "Evaluate a model on a prepared split: RMSE (m), NLL (nats, in metres and in feet) and the share "
         "of ground truth inside the 95 % ellipse at 1-5 s, averaged per sample and per agent, and by manoeuvre."
     )
-    p.add_argument("--model", required=True, help="cv (constant velocity, no checkpoint) or a trained model's name (granp, ...), with --ckpt")
+    p.add_argument(
+        "--model",
+        required=True,
+        help="cv (constant velocity, no checkpoint) or a trained model's name (granp, ...), with --ckpt",
+    )
     p.add_argument("--ckpt", default=None, help="checkpoint of a trained model")
     p.add_argument("--data", required=True, help="prepared dataset folder")
     p.add_argument("--split", default="test", choices=("train", "val", "test"), help="split to evaluate (default test)")
@@ -21,7 +25,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--ablate", default=None, choices=("deterministic", "latent", "context"),
                    help="GRANP: replace r* (deterministic) or z (latent) by its average over the split's scenes, or take "
                    "each scene's context from another scene (context: the same recording 60 s away)")  # fmt: skip
-    p.add_argument("--device", default="auto", help="where a trained model runs: auto (cuda if there is a GPU, else cpu), cpu, cuda, cuda:1, ...")
+    p.add_argument(
+        "--device",
+        default="auto",
+        help="where a trained model runs: auto (cuda if there is a GPU, else cpu), cpu, cuda, cuda:1, ...",
+    )
     p.add_argument("--ego-only", action="store_true", help="only the samples that have an ego (PiP's planning input; "
                    "the nearest grid neighbour whose recorded future is complete)")  # fmt: skip
     p.add_argument("--quiet", action="store_true", help="no progress bar")

@@ -6,7 +6,10 @@ import argparse
 
 # Help texts go through %-formatting (hence %%), descriptions are printed as they are.
 FIGURES = (
-    ("uncertainty", "Fig. 2: history, prediction, ground truth and the 95 %% region in 3-D (lateral, longitudinal, time)"),
+    (
+        "uncertainty",
+        "Fig. 2: history, prediction, ground truth and the 95 %% region in 3-D (lateral, longitudinal, time)",
+    ),
     ("attention", "Fig. 3: the 200 ft x 35 ft grid with the target's three largest GAT attention weights"),
     ("calibration", "reliability diagram (coverage of 50-99 %% ellipses per horizon) and RMSE by manoeuvre"),
 )
@@ -15,7 +18,9 @@ FIGURES = (
 def add_arguments(p: argparse.ArgumentParser) -> None:
     plots = p.add_subparsers(dest="figure", required=True, metavar="FIGURE")
     for name, text in FIGURES:
-        q = plots.add_parser(name, help=text, description=text.replace("%%", "%") + ". Writes PNG and SVG and prints where.")
+        q = plots.add_parser(
+            name, help=text, description=text.replace("%%", "%") + ". Writes PNG and SVG and prints where."
+        )
         q.add_argument("--ckpt", required=True, help="checkpoint")
         q.add_argument("--data", required=True, help="prepared dataset folder")
         q.add_argument("--split", default="test", choices=("train", "val", "test"), help="split (default test)")

@@ -19,7 +19,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--recordings", default=None, help="recordings to use, e.g. 1,2,5-9 (default: all)")
     p.add_argument("--stride", type=positive_int, default=1, help="keep every K-th 5 Hz sample time (default 1)")
     p.add_argument("--workers", type=positive_int, default=1, help="recordings prepared in parallel (default 1)")
-    p.add_argument("--skip-bad", action="store_true", help="skip recordings that fail validation (listed in summary.json)")
+    p.add_argument(
+        "--skip-bad", action="store_true", help="skip recordings that fail validation (listed in summary.json)"
+    )
     p.add_argument("--quiet", action="store_true", help="no progress bar")
 
 
@@ -30,8 +32,14 @@ def run(args: argparse.Namespace) -> None:
 
     ids = parse_recording_list(args.recordings) if args.recordings else None
     summary = prepare(
-        args.highd, args.out, ids, Protocol(stride=args.stride), workers=args.workers, skip_bad=args.skip_bad,
-        log=say, progress=not args.quiet,
+        args.highd,
+        args.out,
+        ids,
+        Protocol(stride=args.stride),
+        workers=args.workers,
+        skip_bad=args.skip_bad,
+        log=say,
+        progress=not args.quiet,
     )
     for name, s in summary["splits"].items():
         print(

@@ -19,10 +19,21 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", required=True, help="output folder")
     p.add_argument("--recordings", type=positive_int, default=1, help="number of recordings (default 1)")
     p.add_argument("--minutes", type=positive_float, default=15.0, help="recorded minutes per recording (default 15)")
-    p.add_argument("--seed", type=seed, default=0, help="random seed; the same seed gives byte-identical files (default 0)")
-    p.add_argument("--lanes-per-direction", type=int, choices=(2, 3), default=3, help="lanes per carriageway (default 3)")
-    p.add_argument("--profile", choices=("freeflow", "mixed", "congested"), default="mixed", help="traffic profile (default mixed)")
-    p.add_argument("--flow", type=positive_float, default=None, help="base demand in vehicles per hour per direction, overriding the profile's (default: spread over the profile's range)")
+    p.add_argument(
+        "--seed", type=seed, default=0, help="random seed; the same seed gives byte-identical files (default 0)"
+    )
+    p.add_argument(
+        "--lanes-per-direction", type=int, choices=(2, 3), default=3, help="lanes per carriageway (default 3)"
+    )
+    p.add_argument(
+        "--profile", choices=("freeflow", "mixed", "congested"), default="mixed", help="traffic profile (default mixed)"
+    )
+    p.add_argument(
+        "--flow",
+        type=positive_float,
+        default=None,
+        help="base demand in vehicles per hour per direction, overriding the profile's (default: spread over the profile's range)",
+    )
     p.add_argument("--workers", type=positive_int, default=None, help="parallel simulations (default: number of cores)")
     p.add_argument("--quiet", action="store_true", help="no progress bars")
 

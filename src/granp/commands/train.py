@@ -4,8 +4,15 @@ from __future__ import annotations
 
 import argparse
 
-from granp.cli_args import (add_budget_arguments, add_trainer_arguments, budget_options, positive_float, positive_int, seed,
-                             trainer_options)  # fmt: skip
+from granp.cli_args import (
+    add_budget_arguments,
+    add_trainer_arguments,
+    budget_options,
+    positive_float,
+    positive_int,
+    seed,
+    trainer_options,  # fmt: skip
+)
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -21,8 +28,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--config", default=None, help="YAML file: training options and the model's `options:` (see README)")
     p.add_argument("--max-epochs", type=positive_int, default=None, help="epochs (default 100)")
     p.add_argument("--max-minutes", type=positive_float, default=None, help="stop after this much training time")
-    p.add_argument("--checkpoint-every", type=positive_int, default=None,
-                   help="save the resume point checkpoints/last.ckpt every N steps (default 200), besides every epoch's end")
+    p.add_argument(
+        "--checkpoint-every",
+        type=positive_int,
+        default=None,
+        help="save the resume point checkpoints/last.ckpt every N steps (default 200), besides every epoch's end",
+    )
     p.add_argument("--seed", type=seed, default=None, help="random seed (default 0)")
     p.add_argument("--resume", action="store_true", help="continue the run in --out from its last checkpoint")
     p.add_argument(

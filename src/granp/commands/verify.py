@@ -18,4 +18,6 @@ def run(args: argparse.Namespace) -> None:
 
     data = PreparedData(args.dir)
     data.verify()
-    print(f"{args.dir}: {len(data.summary['files'])} files match summary.json (sizes, SHA-256, structure); data hash {data.sha256[:16]}")
+    print(
+        f"{args.dir}: {len(data.summary['files'])} files match summary.json (sizes, SHA-256, structure); data hash {data.sha256[:16]}"
+    )

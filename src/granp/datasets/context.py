@@ -26,7 +26,15 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from granp.datasets.prepared import ContextSampler, EpochShuffle, ResumableLoader, SampleSet, _identity, gather_target, make_loader
+from granp.datasets.prepared import (
+    ContextSampler,
+    EpochShuffle,
+    ResumableLoader,
+    SampleSet,
+    _identity,
+    gather_target,
+    make_loader,
+)
 from granp.datasets.scenes import SceneBatches, SceneIndex, SceneOptions, SceneSet, split_vehicle_rows
 from granp.errors import GranpError
 
@@ -184,7 +192,9 @@ class SimilarContext:
         if training:
             return ResumableLoader(ds, EpochShuffle(len(ds), batch_size, seed, drop_last), num_workers)
         sampler = torch.utils.data.BatchSampler(torch.utils.data.SequentialSampler(ds), batch_size, drop_last)
-        return torch.utils.data.DataLoader(ds, sampler=sampler, batch_size=None, collate_fn=_identity, num_workers=num_workers)
+        return torch.utils.data.DataLoader(
+            ds, sampler=sampler, batch_size=None, collate_fn=_identity, num_workers=num_workers
+        )
 
     def prediction_set(self, split, ablation: str | None = None):
         if isinstance(split, SimilarSet):

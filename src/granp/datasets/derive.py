@@ -73,7 +73,10 @@ def neighbours(frame, lane, x_rear, x_front, direction) -> dict[str, np.ndarray]
         for cand in (cand_a, cand_b):
             ok = cand >= 0
             ok[ok] &= (rear[cand[ok]] < front[ok]) & (front[cand[ok]] > rear[ok])
-            closer = ok & ((along < 0) | (np.abs(centre[np.maximum(cand, 0)] - centre) < np.abs(centre[np.maximum(along, 0)] - centre)))
+            closer = ok & (
+                (along < 0)
+                | (np.abs(centre[np.maximum(cand, 0)] - centre) < np.abs(centre[np.maximum(along, 0)] - centre))
+            )
             along = np.where(closer, cand, along)
         out[f"{side}PrecedingId"], out[f"{side}AlongsideId"], out[f"{side}FollowingId"] = ahead, along, behind
     return out

@@ -64,7 +64,9 @@ class EgoSet(SampleSet):
         has = ego >= 0
         fut_rows = np.where(has, ego, rows)[:, None] + np.arange(1, self.proto.fut_steps + 1)
         fut_rows = np.where(has[:, None], fut_rows, rows[:, None])  # no ego: the target's own row at t, zeroed
-        ego_fut = np.stack([fr["lat"][fut_rows] - fr["lat"][rows][:, None], fr["lon"][fut_rows] - fr["lon"][rows][:, None]], -1)
+        ego_fut = np.stack(
+            [fr["lat"][fut_rows] - fr["lat"][rows][:, None], fr["lon"][fut_rows] - fr["lon"][rows][:, None]], -1
+        )
         out["ego_fut"] = torch.from_numpy((ego_fut * has[:, None, None]).astype(np.float32))
         out["ego_mask"] = torch.from_numpy(has)
         out["ego_cell"] = torch.from_numpy(self.ego_cell[idx])

@@ -269,7 +269,9 @@ def _validate(rec: Recording, paths: dict[str, Path]) -> None:
         marks = parse_markings(rmeta[col].iloc[0])
         # An empty carriageway (a one-way road such as NGSIM's) has no markings at all.
         if len(marks) == 1 or np.any(np.diff(marks) <= 0):
-            raise GranpError(f"{p_rmeta}: line 2, column '{col}': need none or at least two ascending values, got '{rmeta[col].iloc[0]}'")
+            raise GranpError(
+                f"{p_rmeta}: line 2, column '{col}': need none or at least two ascending values, got '{rmeta[col].iloc[0]}'"
+            )
 
     bad_dir = ~meta["drivingDirection"].isin(DRIVING_DIRECTIONS).to_numpy()
     if bad_dir.any():

@@ -29,7 +29,7 @@ import math
 import os
 import shutil
 from dataclasses import dataclass
-from datetime import datetime, timezone
+from datetime import UTC, datetime
 from pathlib import Path
 
 import numpy as np
@@ -55,7 +55,19 @@ RAW_COLUMNS = [
     "Space_Headway", "Time_Headway",
 ]  # fmt: skip
 CSV_EXTRA = ["O_Zone", "D_Zone", "Int_ID", "Section_ID", "Direction", "Movement", "Location"]
-USED = ["Vehicle_ID", "Frame_ID", "Global_Time", "Local_X", "Local_Y", "v_Length", "v_Width", "v_Class", "v_Vel", "v_Acc", "Lane_ID"]
+USED = [
+    "Vehicle_ID",
+    "Frame_ID",
+    "Global_Time",
+    "Local_X",
+    "Local_Y",
+    "v_Length",
+    "v_Width",
+    "v_Class",
+    "v_Vel",
+    "v_Acc",
+    "Lane_ID",
+]
 FREEWAYS = ("us-101", "i-80")
 CLASSES = {1: "Car", 2: "Car", 3: "Truck"}  # 1 motorcycle, 2 car, 3 truck; highD has no motorcycle class
 TIMEZONES = {"us-101": "America/Los_Angeles", "i-80": "America/Los_Angeles", "lankershim": "America/Los_Angeles",
@@ -160,7 +172,9 @@ def _header_map(path: Path) -> tuple[list[str], dict[str, str]]:
     mapping = {}
     for name in wanted:
         if name.lower() not in lower:
-            raise GranpError(f"{path}: missing column '{name}' in the header (the NGSIM CSV layout has {len(wanted)} columns)")
+            raise GranpError(
+                f"{path}: missing column '{name}' in the header (the NGSIM CSV layout has {len(wanted)} columns)"
+            )
         mapping[name] = lower[name.lower()]
     return header, mapping
 
@@ -198,7 +212,9 @@ def _diagnose_csv(path: Path, header: list[str], mapping: dict[str, str]) -> Non
         next(reader)
         for no, fields in enumerate(reader, 2):
             if len(fields) != len(header):
-                raise GranpError(f"{path}: line {no}: expected {len(header)} columns as in the header, found {len(fields)}")
+                raise GranpError(
+                    f"{path}: line {no}: expected {len(header)} columns as in the header, found {len(fields)}"
+                )
             _check_cells(path, no, USED, [fields[index[c]] for c in USED])
             if not fields[index["Location"]].strip():
                 raise GranpError(f"{path}: line {no}, column 'Location': empty")
@@ -300,7 +316,9 @@ def lane_layout(lateral_m: np.ndarray, lane: np.ndarray) -> tuple[dict[int, int]
     ids, c = centre.index.to_numpy(), centre.to_numpy()
     if len(c) > 1 and np.any(np.diff(c) <= 0):
         k = int(np.flatnonzero(np.diff(c) <= 0)[0])
-        raise GranpError(f"NGSIM lanes {ids[k]} and {ids[k + 1]} have the same median lateral position; cannot order them")
+        raise GranpError(
+            f"NGSIM lanes {ids[k]} and {ids[k + 1]} have the same median lateral position; cannot order them"
+        )
     if len(c) == 1:
         lo, hi = s.quantile(0.005).iloc[0], s.quantile(0.995).iloc[0]
         half = max((hi - lo) / 2, 1.8)
@@ -313,7 +331,7 @@ def lane_layout(lateral_m: np.ndarray, lane: np.ndarray) -> tuple[dict[int, int]
 
 def _start_time(gt_ms: float, location: str) -> tuple[str, str, str]:
     """(month, weekDay, startTime) of highD's recording meta, in the location's local time."""
-    t = datetime.fromtimestamp(gt_ms / 1000, tz=timezone.utc)
+    t = datetime.fromtimestamp(gt_ms / 1000, tz=UTC)
     zone = TIMEZONES.get(location)
     if zone:
         try:
@@ -328,7 +346,9 @@ def _start_time(gt_ms: float, location: str) -> tuple[str, str, str]:
 # --- conversion --------------------------------------------------------------------------
 
 
-def convert_ngsim(inputs: list[str | Path], out: str | Path, opts: ConvertOptions = ConvertOptions(), log=print) -> dict:
+def convert_ngsim(
+    inputs: list[str | Path], out: str | Path, opts: ConvertOptions = ConvertOptions(), log=print
+) -> dict:
     """Convert NGSIM files into highD recordings in `out`; all recordings appear or none."""
     out = Path(out)
     if out.exists() and (not out.is_dir() or any(out.iterdir())):
@@ -336,7 +356,12 @@ def convert_ngsim(inputs: list[str | Path], out: str | Path, opts: ConvertOption
     wanted = tuple(loc.lower() for loc in opts.locations) if opts.locations else FREEWAYS
     tmp = out.with_name(f".{out.name}.tmp{os.getpid()}")
     shutil.rmtree(tmp, ignore_errors=True)
-    record: dict = {"inputs": [str(Path(p)) for p in inputs], "smooth": opts.smooth, "locations": list(wanted), "recordings": []}
+    record: dict = {
+        "inputs": [str(Path(p)) for p in inputs],
+        "smooth": opts.smooth,
+        "locations": list(wanted),
+        "recordings": [],
+    }
     try:
         rec_id = 0
         seen_locations: set[str] = set()
@@ -358,11 +383,15 @@ def convert_ngsim(inputs: list[str | Path], out: str | Path, opts: ConvertOption
                 rec, info = _build(recording, rec_id, opts)
                 write_recording(rec, tmp)
                 record["recordings"].append({"recording": rec_id, "input": str(path), **info})
-                log(f"recording {rec_id:02d}: {info['location']} from {info['start_time']}, {info['vehicles']} vehicles, {len(rec.tracks)} rows")
+                log(
+                    f"recording {rec_id:02d}: {info['location']} from {info['start_time']}, {info['vehicles']} vehicles, {len(rec.tracks)} rows"
+                )
         if opts.locations:
             missing = [loc for loc in wanted if loc not in seen_locations]
             if missing and seen_locations:
-                raise GranpError(f"--locations: no rows for {', '.join(missing)} (found {', '.join(sorted(seen_locations))})")
+                raise GranpError(
+                    f"--locations: no rows for {', '.join(missing)} (found {', '.join(sorted(seen_locations))})"
+                )
         if rec_id == 0:
             raise GranpError(f"no recording converted: no rows of location(s) {', '.join(wanted)} in the inputs")
         with atomic_path(tmp / CONFIG_NAME) as t:
@@ -412,7 +441,9 @@ def _build(item, rec_id: int, opts: ConvertOptions):
     bad_class = ~classes.isin(list(CLASSES))
     if bad_class.any():
         t = bad_class.index[bad_class.to_numpy()][0]
-        raise GranpError(f"vehicle {int(first_vid[t])} at {location}: unknown v_Class {classes[t]} (expected 1, 2 or 3)")
+        raise GranpError(
+            f"vehicle {int(first_vid[t])} at {location}: unknown v_Class {classes[t]} (expected 1, 2 or 3)"
+        )
     length = per_track["v_Length"].median() * FT
     width = per_track["v_Width"].median() * FT
 
@@ -463,7 +494,10 @@ def _build(item, rec_id: int, opts: ConvertOptions):
     )  # fmt: skip
     rec.tracks["ngsimLaneId"] = tracks["ngsimLaneId"].to_numpy()
     extra = pd.DataFrame(
-        {"ngsimVehicleId": first_vid.loc[new_id.index].astype(np.int64).to_numpy(), "ngsimClass": classes.loc[new_id.index].to_numpy()},
+        {
+            "ngsimVehicleId": first_vid.loc[new_id.index].astype(np.int64).to_numpy(),
+            "ngsimClass": classes.loc[new_id.index].to_numpy(),
+        },
         index=new_id.to_numpy(),
     )
     rec.tracks_meta = rec.tracks_meta.join(extra, on="id")

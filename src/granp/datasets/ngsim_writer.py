@@ -67,7 +67,9 @@ def one_way_10hz(rec: Recording, direction: int, recording_id: int = 1) -> Recor
         }
     )
     window = float(tracks["x_center"].max())
-    return build_recording(tracks, vehicles, [], list(marks - lat_origin), FRAME_RATE, recording_id, window_length=window)
+    return build_recording(
+        tracks, vehicles, [], list(marks - lat_origin), FRAME_RATE, recording_id, window_length=window
+    )
 
 
 def ngsim_rows(rec: Recording, start_ms: int = DEFAULT_START_MS) -> pd.DataFrame:
@@ -75,7 +77,9 @@ def ngsim_rows(rec: Recording, start_ms: int = DEFAULT_START_MS) -> pd.DataFrame
     if rec.frame_rate != FRAME_RATE:
         raise GranpError(f"recording {rec.id}: NGSIM is {FRAME_RATE} Hz, this recording {rec.frame_rate} Hz")
     if (rec.tracks_meta["drivingDirection"] != 2).any() or rec.upper_markings:
-        raise GranpError(f"recording {rec.id}: only a one-way road (direction 2, no upper carriageway) has an NGSIM form")
+        raise GranpError(
+            f"recording {rec.id}: only a one-way road (direction 2, no upper carriageway) has an NGSIM form"
+        )
     t = rec.tracks
     meta = rec.tracks_meta.set_index("id").loc[t["id"].to_numpy()]
     cls = np.where(meta["class"].to_numpy() == "Truck", 3, 2)

@@ -44,9 +44,7 @@ def adjacency(pos: np.ndarray, valid: np.ndarray, proto: Protocol) -> np.ndarray
     """
     rel = pos - pos[:, :1]
     inside = (
-        valid
-        & (np.abs(rel[..., 0]) <= proto.half_width_m + 1e-6)
-        & (np.abs(rel[..., 1]) <= proto.half_length_m + 1e-6)
+        valid & (np.abs(rel[..., 0]) <= proto.half_width_m + 1e-6) & (np.abs(rel[..., 1]) <= proto.half_length_m + 1e-6)
     )
     p = pos.transpose(0, 2, 1, 3)  # [B, T, V, 2]
     d2 = ((p[:, :, :, None, :] - p[:, :, None, :, :]) ** 2).sum(-1)
@@ -96,7 +94,9 @@ class PreparedData:
             check_protocol(self.protocol, expect_protocol, path)
         self.stats = _read_json(self.root / "stats.json")
         if self.stats != self.summary.get("stats"):
-            raise GranpError(f"{self.root / 'stats.json'}: differs from the statistics in summary.json (from another run?)")
+            raise GranpError(
+                f"{self.root / 'stats.json'}: differs from the statistics in summary.json (from another run?)"
+            )
         self.frames = _read_npz(self.root / "frames.npz", (*FRAME_FIELDS, "recording"))
         n = len(self.frames["k"])
         if any(len(v) != n for v in self.frames.values()):
@@ -115,11 +115,13 @@ class PreparedData:
             with open(self.root / name, "rb") as f:
                 digest = hashlib.file_digest(f, "sha256").hexdigest()
             if digest != record.get("sha256"):
-                raise GranpError(f"{self.root / name}: SHA-256 differs from summary.json (changed since `granp prepare`)")
+                raise GranpError(
+                    f"{self.root / name}: SHA-256 differs from summary.json (changed since `granp prepare`)"
+                )
         for name in SPLITS:
             self.split(name)
 
-    def split(self, name: str) -> "PreparedSplit":
+    def split(self, name: str) -> PreparedSplit:
         return PreparedSplit(self, name)
 
 
@@ -147,7 +149,11 @@ def _read_npz(path: Path, fields: tuple[str, ...]) -> dict[str, np.ndarray]:
 
 
 def check_protocol(have: Protocol, want: Protocol, where: str | Path) -> None:
-    diff = [f"{k}={v} (expected {want.to_dict()[k]})" for k, v in have.to_dict().items() if k != "stride" and want.to_dict()[k] != v]
+    diff = [
+        f"{k}={v} (expected {want.to_dict()[k]})"
+        for k, v in have.to_dict().items()
+        if k != "stride" and want.to_dict()[k] != v
+    ]
     if diff:
         raise GranpError(f"{where}: prepared with other protocol options: {', '.join(diff)}")
 
@@ -193,9 +199,10 @@ class SampleSet(torch.utils.data.Dataset):
         step_ok = (hr >= first) & has[..., None]
         hr = np.maximum(hr, first)
         ref_lat, ref_lon = fr["lat"][rows][:, None, None], fr["lon"][rows][:, None, None]
-        nbr_hist = np.stack(
-            [fr["lat"][hr] - ref_lat, fr["lon"][hr] - ref_lon, fr["speed"][hr], fr["acc"][hr]], axis=-1
-        ) * has[..., None, None]
+        nbr_hist = (
+            np.stack([fr["lat"][hr] - ref_lat, fr["lon"][hr] - ref_lon, fr["speed"][hr], fr["acc"][hr]], axis=-1)
+            * has[..., None, None]
+        )
 
         pos = np.concatenate([hist[:, None, :, :2], nbr_hist[..., :2]], axis=1)
         valid = np.concatenate([np.ones((len(idx), 1, proto.hist_steps), bool), step_ok], axis=1)
@@ -226,7 +233,9 @@ class SampleSet(torch.utils.data.Dataset):
         """Index of the sample with these ids (as `granp prepare` records them)."""
         fr = self.frames
         hit = np.flatnonzero(
-            (fr["recording"][self.s["row"]] == recording) & (fr["vehicle"][self.s["row"]] == vehicle) & (self.s["frame"] == frame)
+            (fr["recording"][self.s["row"]] == recording)
+            & (fr["vehicle"][self.s["row"]] == vehicle)
+            & (self.s["frame"] == frame)
         )
         if not len(hit):
             raise GranpError(f"no {self.name} sample for recording {recording}, vehicle {vehicle}, frame {frame}")
@@ -261,8 +270,13 @@ def _check_samples(s: dict, data: PreparedData, name: str, path: Path) -> None:
     n_frames = len(fr["k"])
     if n and (rows.min() < 0 or rows.max() >= n_frames):
         raise GranpError(f"{path}: sample rows outside frames.npz (from another run?)")
-    if n and (np.any(rows - (proto.hist_steps - 1) < fr["first_row"][rows]) or np.any(rows + proto.fut_steps > fr["last_row"][rows])):
-        raise GranpError(f"{path}: samples whose history or future leave their vehicle's track in frames.npz (from another run?)")
+    if n and (
+        np.any(rows - (proto.hist_steps - 1) < fr["first_row"][rows])
+        or np.any(rows + proto.fut_steps > fr["last_row"][rows])
+    ):
+        raise GranpError(
+            f"{path}: samples whose history or future leave their vehicle's track in frames.npz (from another run?)"
+        )
     if len(s["nbr_row"]) and (s["nbr_row"].min() < 0 or s["nbr_row"].max() >= n_frames):
         raise GranpError(f"{path}: neighbour rows outside frames.npz (from another run?)")
 
@@ -359,7 +373,7 @@ class ResumableLoader(torch.utils.data.DataLoader):
         self.order_sampler.epoch, self.order_sampler.skip = int(state["epoch"]), int(state["served"])
         self.served = self.order_sampler.skip
 
-    def shard(self, rank: int, world: int) -> "ResumableLoader":
+    def shard(self, rank: int, world: int) -> ResumableLoader:
         """Serve process `rank`'s share of every epoch (of `world` processes; see _EpochSampler)."""
         if len(self.order_sampler.order) < world:
             raise GranpError(f"{len(self.order_sampler.order)} training batches per epoch for {world} processes: "

@@ -42,7 +42,12 @@ class Protocol:
         at_least(self, 2, "hist_steps")  # a velocity needs two points
         positive(self, "grid_length_ft", "grid_width_ft", "lat_window_s", "brake_ratio", "split_train")
         require(self, "split_val", self.split_val >= 0, "0 or positive")
-        require(self, "split_val", self.split_train + self.split_val < 1, f"below 1 - split_train ({self.split_train}), so a test split is left")
+        require(
+            self,
+            "split_val",
+            self.split_train + self.split_val < 1,
+            f"below 1 - split_train ({self.split_train}), so a test split is left",
+        )
 
     @property
     def half_length_m(self) -> float:

@@ -41,7 +41,11 @@ REAL_HIGHD = {
     "brake_share": (0.01, 0.06),
     "lane_change_share": (0.05, 0.07),
 }
-BANDS = {"all": "all samples", "fast": f"speed >= {SPEED_BAND_KMH:.0f} km/h", "slow": f"speed < {SPEED_BAND_KMH:.0f} km/h"}
+BANDS = {
+    "all": "all samples",
+    "fast": f"speed >= {SPEED_BAND_KMH:.0f} km/h",
+    "slow": f"speed < {SPEED_BAND_KMH:.0f} km/h",
+}
 
 
 def realism(split: PreparedSplit) -> dict:

@@ -62,7 +62,9 @@ class SceneIndex:
         self.rows, self.keys = cand[order], key[order]
 
     def key(self, rec, direction, k) -> np.ndarray:
-        return (np.asarray(rec, np.int64) * 4 + np.asarray(direction, np.int64)) * self.kspan + (np.asarray(k, np.int64) - self.kmin)
+        return (np.asarray(rec, np.int64) * 4 + np.asarray(direction, np.int64)) * self.kspan + (
+            np.asarray(k, np.int64) - self.kmin
+        )
 
     def windows(self, scenes: np.ndarray) -> dict[str, torch.Tensor]:
         """Context windows of scenes [S, 3] (recording, direction, t), padded to [S, M, ...]."""
@@ -158,7 +160,9 @@ class SceneSet(torch.utils.data.Dataset):
         fr, rows = self.split.frames, self.split.s["row"][idx]
         batch["scene"] = torch.from_numpy(inverse.astype(np.int64))
         batch["scene_slot"] = torch.from_numpy(slot)
-        batch["point"] = torch.from_numpy(np.stack([fr["lon"][rows], fr["lat"][rows], fr["k"][rows].astype(np.float32)], -1).astype(np.float32))
+        batch["point"] = torch.from_numpy(
+            np.stack([fr["lon"][rows], fr["lat"][rows], fr["k"][rows].astype(np.float32)], -1).astype(np.float32)
+        )
         batch["scene_key"] = torch.from_numpy(scenes)
         source = scenes.copy()
         if self.shift:

@@ -68,7 +68,9 @@ def recording_phases(cfg: DatasetConfig) -> list[tuple[float, float]]:
     return [(round(float(a), 1), round(float(b), 1)) for a, b in slots.reshape(-1, 2)]
 
 
-def simulate_dataset(out: str | Path, cfg: DatasetConfig, workers: int | None = None, progress: bool = True) -> list[Path]:
+def simulate_dataset(
+    out: str | Path, cfg: DatasetConfig, workers: int | None = None, progress: bool = True
+) -> list[Path]:
     """Simulate `cfg.recordings` recordings into `out`; finished ones are kept on a rerun."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)

@@ -34,7 +34,9 @@ def lane_grid_index(rel: torch.Tensor, lane_width_m: float = LANE_WIDTH_M) -> tu
     return torch.where(inside, idx, torch.zeros_like(idx)), inside
 
 
-def scatter_grid(values: torch.Tensor, idx: torch.Tensor, valid: torch.Tensor, n_cells: int = LON_CELLS * LANES) -> torch.Tensor:
+def scatter_grid(
+    values: torch.Tensor, idx: torch.Tensor, valid: torch.Tensor, n_cells: int = LON_CELLS * LANES
+) -> torch.Tensor:
     """values [B, N, D] into their cells (summed): [B, n_cells, D]; invalid entries add nothing."""
     b, _, d = values.shape
     out = values.new_zeros(b, n_cells, d)
@@ -42,7 +44,9 @@ def scatter_grid(values: torch.Tensor, idx: torch.Tensor, valid: torch.Tensor, n
     return out.scatter_add(1, idx[..., None].expand(-1, -1, d), v)
 
 
-def social_tensor(enc: torch.Tensor, rel: torch.Tensor, valid: torch.Tensor, lane_width_m: float = LANE_WIDTH_M) -> torch.Tensor:
+def social_tensor(
+    enc: torch.Tensor, rel: torch.Tensor, valid: torch.Tensor, lane_width_m: float = LANE_WIDTH_M
+) -> torch.Tensor:
     """Neighbour encodings enc [B, N, D] at relative positions rel [B, N, 2] -> [B, D, 13, 3]."""
     idx, inside = lane_grid_index(rel, lane_width_m)
     grid = scatter_grid(enc, idx, valid & inside)

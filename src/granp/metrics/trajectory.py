@@ -80,7 +80,8 @@ class TrajectoryMetrics(SampleStates):
                      for x in (sq, nll, inside.astype(np.float64))]  # fmt: skip
         out["agent"] = {**_summary(*per_agent), "n_agents": int(groups.max() + 1)}
         out["by_maneuver"] = {
-            name: _summary(sq[sel], nll[sel], inside[sel]) for name, sel in (("lane_keep", lat == LAT_KEEP), ("lane_change", lat != LAT_KEEP))
+            name: _summary(sq[sel], nll[sel], inside[sel])
+            for name, sel in (("lane_keep", lat == LAT_KEEP), ("lane_change", lat != LAT_KEEP))
         }
         return out
 

@@ -58,7 +58,16 @@ class CSLSTMOptions:
 
     def __post_init__(self):
         check_types(self)
-        at_least(self, 1, "encoder_size", "decoder_size", "input_embedding", "dyn_embedding", "conv1_filters", "conv2_filters")
+        at_least(
+            self,
+            1,
+            "encoder_size",
+            "decoder_size",
+            "input_embedding",
+            "dyn_embedding",
+            "conv1_filters",
+            "conv2_filters",
+        )
         at_least(self, 0, "pretrain_epochs")
         positive(self, "lane_width_m", "sigma_floor_m")
         check_decoding(self.decoding)
@@ -104,7 +113,9 @@ class GridLSTM(TrajectoryModel):
         h_nbr = apply_valid(lambda x: self.encoder(x)[1], nbr, batch["nbr_mask"])  # [B, N, enc]
         rel = batch["nbr_hist"][:, :, -1, :2]  # relative to the target at t
         grid = social_tensor(h_nbr, rel, batch["nbr_mask"], self.options.lane_width_m)
-        occupied = social_tensor(torch.ones_like(h_nbr[..., :1]), rel, batch["nbr_mask"], self.options.lane_width_m)[:, 0] > 0
+        occupied = (
+            social_tensor(torch.ones_like(h_nbr[..., :1]), rel, batch["nbr_mask"], self.options.lane_width_m)[:, 0] > 0
+        )
         return torch.cat([self.act(self.dyn_emb(h)), self.social(h, grid, occupied)], -1)
 
     def setup_training(self, train_split, seed: int) -> None:

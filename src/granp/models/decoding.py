@@ -99,7 +99,9 @@ class Decoding(nn.Module):
     def cv_residuals(self, hist: torch.Tensor, fut: torch.Tensor) -> torch.Tensor:
         """Constant velocity's residuals in units of cv_scale: hist [..., 16, >=2], fut [..., 25, 2]."""
         lead = hist.shape[:-2]
-        base = cv_extrapolation(hist.reshape(-1, *hist.shape[-2:]), self.fut_steps, self.dt).view(*lead, self.fut_steps, 2)
+        base = cv_extrapolation(hist.reshape(-1, *hist.shape[-2:]), self.fut_steps, self.dt).view(
+            *lead, self.fut_steps, 2
+        )
         return (fut - base) / self.cv_scale
 
     def gaussian(self, raw: torch.Tensor, hist: torch.Tensor, sigma_floor_m: float) -> BivariateGaussian:

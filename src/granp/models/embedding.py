@@ -7,7 +7,6 @@ from torch import nn
 
 from granp.layers.gat import GraphEncoder
 
-
 # Groups of targets by neighbour count in one GAT pass: attention costs V^2 per graph, and one dense
 # scene's target would otherwise pad every graph of the batch to its size.
 GAT_GROUPS = 4

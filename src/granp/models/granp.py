@@ -62,7 +62,9 @@ class GranpOptions:
     heads: int = 4  # paper's sensitivity grid: 2, 4, 8
     sigma_floor: float = 0.05  # lower bound of the predicted sigma, in units of the decoder's scale
     z_sigma_min: float = 0.1  # lower bound of sigma of q(z | .)
-    decoding: str = "cv_residual"  # absolute (the paper) | absolute_per_step | displacement | cv_residual (granp.models.decoding)
+    decoding: str = (
+        "cv_residual"  # absolute (the paper) | absolute_per_step | displacement | cv_residual (granp.models.decoding)
+    )
     context_size: int = 32  # context pairs per training batch (taken from the same training batch)
     eval_context_size: int = 256  # fixed context set from the training split for validation and evaluation
     z_samples: int = 8  # z samples for the sample-averaged NLL at evaluation
@@ -201,8 +203,10 @@ class GRANP(TrajectoryModel):
     def context(self) -> ContextRepresentation:
         """The stored context set, encoded once per set of weights (training invalidates it)."""
         if self.scene:
-            raise GranpError("a scene-context GRANP predicts batches that carry their scene's context "
-                             "(from model.prediction_set or model.make_loader)")
+            raise GranpError(
+                "a scene-context GRANP predicts batches that carry their scene's context "
+                "(from model.prediction_set or model.make_loader)"
+            )
         if self.eval_context is None:
             raise RuntimeError("GRANP has no context set: call setup_training or load a checkpoint")
         if self._ctx_cache is None or self.training:
@@ -215,7 +219,7 @@ class GRANP(TrajectoryModel):
         self._ctx_cache = None
         return super().train(mode)
 
-    def evaluation_extras(self, protocol, seed: int) -> "ZSampleNLL":
+    def evaluation_extras(self, protocol, seed: int) -> ZSampleNLL:
         return ZSampleNLL(self, protocol.rate_hz, seed)
 
     def get_extra_state(self):
@@ -229,7 +233,9 @@ class GRANP(TrajectoryModel):
     def embed(self, batch: dict, return_attention: bool = False):
         hist = (batch["hist"] - self.hist_mean) / self.hist_std
         nbr = (batch["nbr_hist"] - self.hist_mean) / self.hist_std * batch["nbr_mask"][..., None, None]
-        return self.embedding(hist, nbr, batch["adj"], return_attention=return_attention, counts=batch["nbr_mask"].sum(1))
+        return self.embedding(
+            hist, nbr, batch["adj"], return_attention=return_attention, counts=batch["nbr_mask"].sum(1)
+        )
 
     def normalised_future(self, batch: dict) -> torch.Tensor:
         return self.decoding.normalise(batch["fut"], batch["hist"])
@@ -254,18 +260,24 @@ class GRANP(TrajectoryModel):
         """Normalised constant-velocity residuals, zero where unobserved: hist [..., 16, 4], fut [..., 25, 2]."""
         return self.decoding.cv_residuals(hist, fut) * mask[..., None].to(fut.dtype)
 
-    def _encode_windows(self, hist: torch.Tensor, fut: torch.Tensor, mask: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    def _encode_windows(
+        self, hist: torch.Tensor, fut: torch.Tensor, mask: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor]:
         """Window encodings for the deterministic path and for the latent path (the same unless residuals_to: latent)."""
         x, res = (hist - self.hist_mean) / self.hist_std, self._cv_residual(hist, fut, mask)
         if self.options.residuals_to == "both":
             e = self.window_encoder(x, res, mask)
             return e, e
-        return self.window_encoder(x, torch.zeros_like(res), torch.zeros_like(mask)), self.latent_window_encoder(x, res, mask)
+        return self.window_encoder(x, torch.zeros_like(res), torch.zeros_like(mask)), self.latent_window_encoder(
+            x, res, mask
+        )
 
     def encode_scene(self, batch: dict) -> SceneRepresentation:
         """Only the real windows are encoded (packed): a batch's scenes are padded to its largest."""
         valid = batch["ctx_mask"]
-        e, e_latent = self._encode_windows(batch["ctx_hist"][valid], batch["ctx_fut"][valid], batch["ctx_fut_mask"][valid])
+        e, e_latent = self._encode_windows(
+            batch["ctx_hist"][valid], batch["ctx_fut"][valid], batch["ctx_fut_mask"][valid]
+        )
         prior = self.scene_latent([(e_latent, valid.nonzero()[:, 0])], len(valid))
         return SceneRepresentation(e, valid, batch["ctx_point"], batch["ctx_vehicle"], prior, e_latent)
 
@@ -286,7 +298,9 @@ class GRANP(TrajectoryModel):
         h = self.embed(batch)
         full = torch.ones(batch["fut"].shape[:2], dtype=torch.bool, device=h.device)
         targets = self._encode_windows(batch["hist"], batch["fut"], full)[1]
-        posterior = self.scene_latent([(rep.e_latent, rep.valid.nonzero()[:, 0]), (targets, batch["scene"])], len(rep.valid))
+        posterior = self.scene_latent(
+            [(rep.e_latent, rep.valid.nonzero()[:, 0]), (targets, batch["scene"])], len(rep.valid)
+        )
         z = posterior.rsample()[batch["scene"]]
         return self.decode_r(batch, h, self.scene_r(batch, h, rep), z), posterior, rep.prior
 
@@ -313,7 +327,9 @@ class GRANP(TrajectoryModel):
         return self.predict_samples(batch, 0)[0]
 
     @torch.no_grad()
-    def predict_samples(self, batch: dict, n: int, generator=None, ctx: ContextRepresentation | None = None) -> list[BivariateGaussian]:
+    def predict_samples(
+        self, batch: dict, n: int, generator=None, ctx: ContextRepresentation | None = None
+    ) -> list[BivariateGaussian]:
         """One Gaussian per z drawn from q(z | context): together, an equal-weight mixture; n = 0: z at the mean."""
         h = self.embed(batch)
         if self.scene:
@@ -322,7 +338,11 @@ class GRANP(TrajectoryModel):
         else:
             ctx = ctx or self.context()
             r, prior, scene = self.deterministic(h, ctx.h, ctx.r), ctx.prior, None
-        zs = [prior.mean] if n == 0 else prior.mean + prior.stddev * torch.randn((n, *prior.mean.shape), generator=generator)
+        zs = (
+            [prior.mean]
+            if n == 0
+            else prior.mean + prior.stddev * torch.randn((n, *prior.mean.shape), generator=generator)
+        )
         return [self.decode_r(batch, h, r, z if scene is None else z[scene]) for z in zs]
 
     # -- ablations (granp evaluate --ablate) ------------------------------------------------
@@ -354,7 +374,11 @@ class GRANP(TrajectoryModel):
                     z = self.encode_scene(batch).prior.mean  # whole scenes per batch: each scene once
                     total, count = total + z.sum(0), count + len(z)
                 else:
-                    r = self.scene_r(batch, h, self.encode_scene(batch)) if self.scene else self.deterministic(h, self.context().h, self.context().r)
+                    r = (
+                        self.scene_r(batch, h, self.encode_scene(batch))
+                        if self.scene
+                        else self.deterministic(h, self.context().h, self.context().r)
+                    )
                     total, count = total + r.sum(0), count + len(r)
             self.ablation_value = total / count
         self.ablation = kind

@@ -54,7 +54,9 @@ class NLSLSTMOptions:
                  "attention_dim", "heads")  # fmt: skip
         at_least(self, 0, "pretrain_epochs")
         positive(self, "lane_width_m", "sigma_floor_m")
-        require(self, "heads", self.attention_dim % self.heads == 0, f"a divisor of attention_dim ({self.attention_dim})")
+        require(
+            self, "heads", self.attention_dim % self.heads == 0, f"a divisor of attention_dim ({self.attention_dim})"
+        )
         check_decoding(self.decoding)
 
 
@@ -67,10 +69,14 @@ class NLSLSTM(GridLSTM):
         self.cell_pos = nn.Parameter(torch.zeros(LON_CELLS * LANES, o.local_filters))
         nn.init.normal_(self.cell_pos, std=0.1)
         self.query = nn.Linear(o.encoder_size, o.attention_dim)
-        self.attention = nn.MultiheadAttention(o.attention_dim, o.heads, kdim=o.local_filters, vdim=o.local_filters, batch_first=True)
+        self.attention = nn.MultiheadAttention(
+            o.attention_dim, o.heads, kdim=o.local_filters, vdim=o.local_filters, batch_first=True
+        )
         self.social_dim = o.attention_dim
 
-    def social(self, target_enc: torch.Tensor, grid: torch.Tensor, occupied: torch.Tensor, return_attention: bool = False):
+    def social(
+        self, target_enc: torch.Tensor, grid: torch.Tensor, occupied: torch.Tensor, return_attention: bool = False
+    ):
         """Attention over the occupied cells only; a target without a neighbour in the grid gets zeros."""
         cells = self.act(self.local(grid)).flatten(2).transpose(1, 2) + self.cell_pos  # [B, 39, C]
         empty = ~occupied.flatten(1)  # [B, 39], lateral-minor as the cells

@@ -103,7 +103,10 @@ class TargetFusion(nn.Module):
         self.conv1, self.bn1 = nn.Conv2d(channels, 2 * fuse, 3, padding=1), nn.BatchNorm2d(2 * fuse)
         self.conv2, self.bn2 = nn.Conv2d(2 * fuse, 4 * fuse, 3, padding=1), nn.BatchNorm2d(4 * fuse)
         self.pool = nn.MaxPool2d(2, stride=2, ceil_mode=True)
-        self.up1, self.back_bn1 = nn.ConvTranspose2d(4 * fuse, 2 * fuse, 3, stride=2, padding=1), nn.BatchNorm2d(2 * fuse)
+        self.up1, self.back_bn1 = (
+            nn.ConvTranspose2d(4 * fuse, 2 * fuse, 3, stride=2, padding=1),
+            nn.BatchNorm2d(2 * fuse),
+        )
         self.up2, self.back_bn2 = nn.ConvTranspose2d(2 * fuse, fuse, 3, stride=2, padding=1), nn.BatchNorm2d(fuse)
         self.act = nn.ReLU()
 
@@ -147,7 +150,9 @@ class PiP(GridLSTM):
         b, _, c = enc.shape
         n_lon, n_lat = self.cells
         flat = (cell[..., 0] * n_lat + cell[..., 1]).long()
-        grid = enc.new_zeros(b, n_lon * n_lat, c).scatter_add(1, flat[..., None].expand(-1, -1, c), enc * valid[..., None].to(enc.dtype))
+        grid = enc.new_zeros(b, n_lon * n_lat, c).scatter_add(
+            1, flat[..., None].expand(-1, -1, c), enc * valid[..., None].to(enc.dtype)
+        )
         return grid.view(b, n_lon, n_lat, c).permute(0, 3, 1, 2)
 
     def context(self, batch: dict) -> torch.Tensor:
@@ -168,7 +173,9 @@ class PiP(GridLSTM):
     def fusion_cells(self, batch: dict) -> tuple[torch.Tensor, torch.Tensor]:
         """The cells [B, 1 + N, 2] (lon, lat) of the target and its neighbours in the ego-centred grid
         (target-centred without an ego), and which are in it [B, 1 + N] (the ego itself is not)."""
-        pos = torch.cat([torch.zeros_like(batch["hist"][:, -1:, :2]), batch["nbr_hist"][:, :, -1, :2]], 1)  # lat, lon at t
+        pos = torch.cat(
+            [torch.zeros_like(batch["hist"][:, -1:, :2]), batch["nbr_hist"][:, :, -1, :2]], 1
+        )  # lat, lon at t
         has = batch["ego_mask"]
         ego = pos[torch.arange(len(pos)), batch["ego_slot"] + 1] * has[:, None].to(pos.dtype)
         d = (pos - ego[:, None]).flip(-1)  # lon, lat relative to the ego

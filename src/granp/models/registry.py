@@ -18,7 +18,17 @@ def _models() -> dict:
     from granp.models.slstm import SLSTM
     from granp.models.slstm_ar import SLSTMAR
 
-    return {"cv": ConstantVelocity, "granp": GRANP, "granp-paper": GRANPPaper, "slstm": SLSTM, "slstm_ar": SLSTMAR, "cslstm": CSLSTM, "nlslstm": NLSLSTM, "pip": PiP, "sgan": SGAN}
+    return {
+        "cv": ConstantVelocity,
+        "granp": GRANP,
+        "granp-paper": GRANPPaper,
+        "slstm": SLSTM,
+        "slstm_ar": SLSTMAR,
+        "cslstm": CSLSTM,
+        "nlslstm": NLSLSTM,
+        "pip": PiP,
+        "sgan": SGAN,
+    }
 
 
 def model_class(name: str):

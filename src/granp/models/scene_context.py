@@ -115,7 +115,9 @@ class SceneLatent(nn.Module):
         for e, owner in sets:
             x = self.encoder(e)
             total = total + x.new_zeros(scenes, x.shape[-1]).index_add_(0, owner, x)
-            count = count + x.new_zeros(scenes, 1).index_add_(0, owner, x.new_ones(x.shape[0], 1))  # bincount, traceable
+            count = count + x.new_zeros(scenes, 1).index_add_(
+                0, owner, x.new_ones(x.shape[0], 1)
+            )  # bincount, traceable
         pooled = total / count.clamp_min(1.0)  # an empty scene pools to zero: the "no context" prior
         mu, raw = self.head(pooled).chunk(2, dim=-1)
         return torch.distributions.Normal(mu, self.sigma_min + (1 - self.sigma_min) * torch.sigmoid(raw))

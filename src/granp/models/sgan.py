@@ -97,7 +97,12 @@ class SGANOptions:
         at_least(self, 0, "sample_seed")
         require(self, "l2_weight", self.l2_weight >= 0, "0 or positive")
         positive(self, "var_floor_m2")
-        require(self, "noise_dim", self.noise_dim < self.decoder_hidden, f"smaller than decoder_hidden ({self.decoder_hidden})")
+        require(
+            self,
+            "noise_dim",
+            self.noise_dim < self.decoder_hidden,
+            f"smaller than decoder_hidden ({self.decoder_hidden})",
+        )
         check_decoding(self.decoding)
 
 
@@ -141,7 +146,9 @@ class SGAN(TrajectoryModel):
         self.fut_steps = protocol.fut_steps
         self.register_buffer("disp_mean", torch.zeros(2))
         self.register_buffer("disp_std", torch.ones(2))
-        self.register_buffer("rel_scale", torch.tensor([protocol.half_width_m, protocol.half_length_m]), persistent=False)
+        self.register_buffer(
+            "rel_scale", torch.tensor([protocol.half_width_m, protocol.half_length_m]), persistent=False
+        )
         self.decoding = Decoding(o.decoding, stats, protocol)
         # generator
         self.encoder = TrackEncoder(2, o.embedding, o.encoder_hidden, nn.Identity())
@@ -165,7 +172,7 @@ class SGAN(TrajectoryModel):
         self.decoding.fit(train_split, seed)
 
     def step_kind(self, step: int) -> str:
-        """"d" or "g": which network optimiser step `step` (counted over both) trains."""
+        """ "d" or "g": which network optimiser step `step` (counted over both) trains."""
         o = self.options
         return "d" if step % (o.d_steps + o.g_steps) < o.d_steps else "g"
 
@@ -179,7 +186,9 @@ class SGAN(TrajectoryModel):
         s_real = self.discriminator(self._track_disp(batch, batch["fut"]))
         s_fake = self.discriminator(fake)
         y_real = torch.empty((), device=s_real.device).uniform_(0.7, 1.2).expand_as(s_real)
-        loss = F.binary_cross_entropy_with_logits(s_real, y_real) + F.binary_cross_entropy_with_logits(s_fake, torch.zeros_like(s_fake))
+        loss = F.binary_cross_entropy_with_logits(s_real, y_real) + F.binary_cross_entropy_with_logits(
+            s_fake, torch.zeros_like(s_fake)
+        )
         return {"loss": loss, "real_logit": s_real.mean().detach(), "fake_logit": s_fake.mean().detach()}
 
     def generator_loss(self, batch: dict) -> dict:
@@ -207,7 +216,7 @@ class SGAN(TrajectoryModel):
     def predict(self, batch: dict) -> FittedGaussian:
         return self.fit_gaussian(self.sample(batch, self.options.eval_samples, self.generator()))
 
-    def evaluation_extras(self, protocol, seed: int) -> "SGANExtras":
+    def evaluation_extras(self, protocol, seed: int) -> SGANExtras:
         return SGANExtras(self, protocol.rate_hz)
 
     # -- pieces ---------------------------------------------------------------------------

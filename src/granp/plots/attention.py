@@ -39,7 +39,16 @@ def attention_figure(model, split, index: int, out_stem: Path, title: str) -> li
     cells = batch["nbr_cell"][0].numpy()
     present = batch["nbr_mask"][0].numpy()
     for slot in np.flatnonzero(present):
-        ax.add_patch(plt.Rectangle(tuple(cells[slot]), 1, 1, fc="#f4d03f", ec="k", label="neighbours" if slot == np.flatnonzero(present)[0] else None))
+        ax.add_patch(
+            plt.Rectangle(
+                tuple(cells[slot]),
+                1,
+                1,
+                fc="#f4d03f",
+                ec="k",
+                label="neighbours" if slot == np.flatnonzero(present)[0] else None,
+            )
+        )
     placed: list[tuple[float, float]] = []  # label centres so far: neighbours side by side get stacked labels
     for rank, (slot, w) in enumerate(top, start=1):
         x0, y0 = cells[slot] + 0.5
@@ -65,5 +74,3 @@ def attention_figure(model, split, index: int, out_stem: Path, title: str) -> li
     shown = ", ".join(f"{w:.2f}" for _, w in top) or "no neighbour"
     ax.set_title(f"{title}\n{sample_label(batch)}; top GAT attention (layer 2, t, head mean): {shown}", fontsize=9)
     return save_figure(fig, out_stem.with_name(f"{out_stem.name}_{ids_of(batch).replace(':', '-')}"))
-
-

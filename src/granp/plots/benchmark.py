@@ -35,6 +35,8 @@ def benchmark_figure(summary: dict, out_stem: str | Path) -> list[Path]:
     if left_out:
         axes[1].set_title(f"no likelihood: {', '.join(left_out)}", fontsize=9)
     seeds = summary.get("seeds", [])
-    fig.suptitle(f"Test split, {len(seeds)} seed(s) ({', '.join(map(str, seeds))}); band: ± one standard deviation", fontsize=10)
+    fig.suptitle(
+        f"Test split, {len(seeds)} seed(s) ({', '.join(map(str, seeds))}); band: ± one standard deviation", fontsize=10
+    )
     fig.tight_layout()
     return save_figure(fig, out_stem)

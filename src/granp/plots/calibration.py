@@ -57,7 +57,9 @@ def calibration_figure(data: dict, out_stem: Path, title: str) -> list[Path]:
     for k, (name, colour) in enumerate(zip(MANOEUVRES, COLOURS)):
         entry = data["by_manoeuvre"][name]
         if entry["rmse_m"] is None:
-            ax2.bar(x[:1], [0.0], 0.0, color=colour, label=f"{name} (no samples)")  # no bar, the legend keeps its colour
+            ax2.bar(
+                x[:1], [0.0], 0.0, color=colour, label=f"{name} (no samples)"
+            )  # no bar, the legend keeps its colour
             continue
         ax2.bar(x + (k - 1.5) * width, entry["rmse_m"], width, color=colour, label=f"{name} (n={entry['n_samples']})")
     ax2.set_xticks(x)
@@ -70,5 +72,3 @@ def calibration_figure(data: dict, out_stem: Path, title: str) -> list[Path]:
     fig.suptitle(title, fontsize=10)
     fig.tight_layout()
     return save_figure(fig, out_stem)
-
-

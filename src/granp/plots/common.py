@@ -47,5 +47,3 @@ def sample_label(batch: dict, i: int = 0) -> str:
 
 def ids_of(batch: dict, i: int = 0) -> str:
     return f"{int(batch['recording'][i])}:{int(batch['vehicle'][i])}:{int(batch['frame'][i])}"
-
-

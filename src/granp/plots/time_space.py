@@ -47,7 +47,9 @@ def time_space_figure(recordings: list[Recording], out: str | Path) -> Path:
     if not recordings:
         raise GranpError("--plot: no recordings to draw")
     plt = pyplot()
-    fig, axes = plt.subplots(len(recordings), 2, figsize=(12, 3.2 * len(recordings)), squeeze=False, sharey=True, layout="constrained")
+    fig, axes = plt.subplots(
+        len(recordings), 2, figsize=(12, 3.2 * len(recordings)), squeeze=False, sharey=True, layout="constrained"
+    )
     image = None
     for row, rec in zip(axes, recordings):
         for ax, direction in zip(row, (1, 2)):

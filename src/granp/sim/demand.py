@@ -197,9 +197,7 @@ def sample_vehicles(
     car_types = types.index[types["class"] == "Car"].to_numpy()
     truck_types = types.index[types["class"] == "Truck"].to_numpy()
     type_row = np.where(is_truck, rng.choice(truck_types, n), rng.choice(car_types, n))
-    desired_kmh = np.where(
-        is_truck, TRUCK_DESIRED_SPEED.sample(rng, n), CAR_DESIRED_SPEED.sample(rng, n)
-    )
+    desired_kmh = np.where(is_truck, TRUCK_DESIRED_SPEED.sample(rng, n), CAR_DESIRED_SPEED.sample(rng, n))
     chosen = types.loc[type_row].reset_index(drop=True)
     vehicles["sumo_id"] = [f"v{i:06d}" for i in range(n)]
     for column in ("type_id", "class", "length", "width"):
@@ -211,9 +209,7 @@ def sample_vehicles(
 def _vtype_xml(t: dict) -> str:
     cls = t["class"]
     sampled = " ".join(
-        f'{name}="{value:.3f}"'
-        for name, value in t.items()
-        if name not in ("type_id", "class", "lc_duration")
+        f'{name}="{value:.3f}"' for name, value in t.items() if name not in ("type_id", "class", "lc_duration")
     )
     return (
         f'  <vType id="{t["type_id"]}" vClass="{VCLASS[cls]}" '

@@ -98,7 +98,10 @@ def build_network(layout: RoadLayout, netconvert: Path, workdir: Path) -> Path:
         out_lanes = f'<lane index="{n - 1}" disallow="all"/>'
     kept = n - 1 if layout.lane_drop else n
     edge_lines, connection_lines = [], []
-    for edge, start, join, end in ((UPPER_EDGE, "u_start", "u_join", "u_end"), (LOWER_EDGE, "l_start", "l_join", "l_end")):
+    for edge, start, join, end in (
+        (UPPER_EDGE, "u_start", "u_join", "u_end"),
+        (LOWER_EDGE, "l_start", "l_join", "l_end"),
+    ):
         edge_lines.append(f'  <edge id="{edge}" from="{start}" to="{join}" {edge_attrs}>{lanes}</edge>')
         edge_lines.append(f'  <edge id="{edge}{OUT_SUFFIX}" from="{join}" to="{end}" {edge_attrs}>{out_lanes}</edge>')
         # Lane i continues on lane i (netconvert would otherwise shift lanes at a drop).
@@ -111,10 +114,14 @@ def build_network(layout: RoadLayout, netconvert: Path, workdir: Path) -> Path:
     subprocess.run(
         [
             str(netconvert),
-            "--node-files", str(nodes),
-            "--edge-files", str(edges),
-            "--connection-files", str(connections),
-            "--output-file", str(net),
+            "--node-files",
+            str(nodes),
+            "--edge-files",
+            str(edges),
+            "--connection-files",
+            str(connections),
+            "--output-file",
+            str(net),
             # Keep our coordinates: netconvert would otherwise shift the
             # network so that its bounding box starts at the origin.
             "--offset.disable-normalization",

@@ -38,8 +38,15 @@ STEP_LOG_PERIOD = 5 * FRAME_RATE
 STEP_LOG = re.compile(rb"Step #(\d+(?:\.\d+)?)")
 
 TRACK_COLUMNS = [
-    "id", "frame", "x_center", "y_center", "xVelocity", "yVelocity",
-    "xAcceleration", "yAcceleration", "laneId",
+    "id",
+    "frame",
+    "x_center",
+    "y_center",
+    "xVelocity",
+    "yVelocity",
+    "xAcceleration",
+    "yAcceleration",
+    "laneId",
 ]
 
 
@@ -167,32 +174,56 @@ def _write_recorded_area(path: Path, layout: RoadLayout) -> None:
 
 
 def _sumo_command(
-    config: SimConfig, net: Path, routes: Path, area: Path, fcd: Path, collisions: Path, statistics: Path,
+    config: SimConfig,
+    net: Path,
+    routes: Path,
+    area: Path,
+    fcd: Path,
+    collisions: Path,
+    statistics: Path,
     end_time: float,
 ) -> list[str]:
     return [
         str(_sumo_binary("sumo")),
-        "--net-file", str(net),
-        "--route-files", str(routes),
-        "--additional-files", str(area),
-        "--begin", "0",
-        "--end", f"{end_time:.2f}",
-        "--step-length", f"{1 / FRAME_RATE}",
-        "--seed", str(config.seed),
-        "--lanechange.duration", f"{LANE_CHANGE_DURATION_S}",
+        "--net-file",
+        str(net),
+        "--route-files",
+        str(routes),
+        "--additional-files",
+        str(area),
+        "--begin",
+        "0",
+        "--end",
+        f"{end_time:.2f}",
+        "--step-length",
+        f"{1 / FRAME_RATE}",
+        "--seed",
+        str(config.seed),
+        "--lanechange.duration",
+        f"{LANE_CHANGE_DURATION_S}",
         # A teleport would make a vehicle jump; on an open motorway none is needed.
-        "--time-to-teleport", "-1",
-        "--collision.action", "warn",
-        "--collision-output", str(collisions),
-        "--statistic-output", str(statistics),
-        "--fcd-output", str(fcd),
-        "--fcd-output.attributes", "x,y,speed,acceleration",
-        "--fcd-output.filter-shapes", RECORDED_AREA,
+        "--time-to-teleport",
+        "-1",
+        "--collision.action",
+        "warn",
+        "--collision-output",
+        str(collisions),
+        "--statistic-output",
+        str(statistics),
+        "--fcd-output",
+        str(fcd),
+        "--fcd-output.attributes",
+        "x,y,speed,acceleration",
+        "--fcd-output.filter-shapes",
+        RECORDED_AREA,
         # Of the warm-up only the smoothing's history is needed.
-        "--device.fcd.begin", f"{max(0.0, config.warmup_s - SMOOTHING_REACH_S - 1):.2f}",
-        "--step-log.period", str(STEP_LOG_PERIOD),
+        "--device.fcd.begin",
+        f"{max(0.0, config.warmup_s - SMOOTHING_REACH_S - 1):.2f}",
+        "--step-log.period",
+        str(STEP_LOG_PERIOD),
         "--no-warnings",
-        "--xml-validation", "never",
+        "--xml-validation",
+        "never",
     ]
 
 
@@ -204,9 +235,10 @@ def _run_with_progress(
 ) -> None:
     """Run SUMO, reporting the simulated share from its ``Step #t`` log lines."""
     done = 0.0
-    with log_path.open("wb") as log, subprocess.Popen(
-        command, stdout=subprocess.PIPE, stderr=log, env=os.environ
-    ) as proc:
+    with (
+        log_path.open("wb") as log,
+        subprocess.Popen(command, stdout=subprocess.PIPE, stderr=log, env=os.environ) as proc,
+    ):
         pending = b""
         while chunk := proc.stdout.read1(1 << 16):
             # Step log lines are separated by carriage returns; keep the last,
@@ -226,9 +258,7 @@ def _run_with_progress(
         progress(1.0)
 
 
-def _tracks_from_fcd(
-    fcd_path: Path, demand: pd.DataFrame, layout: RoadLayout, config: SimConfig
-) -> pd.DataFrame:
+def _tracks_from_fcd(fcd_path: Path, demand: pd.DataFrame, layout: RoadLayout, config: SimConfig) -> pd.DataFrame:
     """Convert SUMO's front-bumper FCD to centre tracks in highD image coordinates.
 
     Returns the rows inside the window and the recorded period, sorted by
@@ -237,8 +267,7 @@ def _tracks_from_fcd(
     x_low, x_high = _recorded_x_range(layout)
     fcd = pd.read_parquet(
         fcd_path,
-        columns=["timestep_time", "vehicle_id", "vehicle_x", "vehicle_y",
-                 "vehicle_speed", "vehicle_acceleration"],
+        columns=["timestep_time", "vehicle_id", "vehicle_x", "vehicle_y", "vehicle_speed", "vehicle_acceleration"],
         filters=[("vehicle_x", ">=", x_low), ("vehicle_x", "<=", x_high)],
     )
     sumo_index = pd.Categorical(fcd["vehicle_id"], categories=demand["sumo_id"]).codes
@@ -260,18 +289,20 @@ def _tracks_from_fcd(
     in_window = (x_center >= 0) & (x_center <= WINDOW_LENGTH)
     keep = in_window & (frame >= 1) & (frame <= config.n_frames)
     markings = np.array(layout.upper_markings + layout.lower_markings)
-    return pd.DataFrame({
-        "sumo_index": sumo_index[keep],
-        "frame": frame[keep],
-        "x_center": x_center[keep],
-        "y_center": y_smooth[keep],
-        "xVelocity": sign[keep] * column("vehicle_speed")[keep],
-        "yVelocity": y_velocity[keep],
-        "xAcceleration": sign[keep] * column("vehicle_acceleration")[keep],
-        "yAcceleration": y_acceleration[keep],
-        # highD counts lanes over all regions cut by the markings, top down.
-        "laneId": 1 + np.searchsorted(markings, y_smooth[keep], side="right"),
-    })
+    return pd.DataFrame(
+        {
+            "sumo_index": sumo_index[keep],
+            "frame": frame[keep],
+            "x_center": x_center[keep],
+            "y_center": y_smooth[keep],
+            "xVelocity": sign[keep] * column("vehicle_speed")[keep],
+            "yVelocity": y_velocity[keep],
+            "xAcceleration": sign[keep] * column("vehicle_acceleration")[keep],
+            "yAcceleration": y_acceleration[keep],
+            # highD counts lanes over all regions cut by the markings, top down.
+            "laneId": 1 + np.searchsorted(markings, y_smooth[keep], side="right"),
+        }
+    )
 
 
 def _lateral_wander(vehicle: np.ndarray, rng: np.random.Generator) -> np.ndarray:
@@ -286,9 +317,7 @@ def _lateral_wander(vehicle: np.ndarray, rng: np.random.Generator) -> np.ndarray
     return np.clip(out, -3 * WANDER_SD_M, 3 * WANDER_SD_M)
 
 
-def _smooth_lateral(
-    y: np.ndarray, vehicle: np.ndarray
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _smooth_lateral(y: np.ndarray, vehicle: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Gaussian-smoothed lateral position with its rate and acceleration, per vehicle.
 
     ``vehicle`` must be sorted so that each vehicle's rows are one consecutive run.
@@ -310,9 +339,7 @@ def _smooth_lateral(
     return smooth, velocity, acceleration
 
 
-def _number_vehicles(
-    tracks: pd.DataFrame, demand: pd.DataFrame
-) -> tuple[pd.DataFrame, pd.DataFrame]:
+def _number_vehicles(tracks: pd.DataFrame, demand: pd.DataFrame) -> tuple[pd.DataFrame, pd.DataFrame]:
     """Number vehicles 1..N by first frame in the window, ties by SUMO id."""
     first = tracks.groupby("sumo_index", sort=True)["frame"].min()
     ranked = first.reset_index().sort_values(["frame", "sumo_index"], kind="stable")
@@ -322,11 +349,13 @@ def _number_vehicles(
     tracks = tracks.sort_values(["id", "frame"], kind="stable", ignore_index=True)[TRACK_COLUMNS]
 
     chosen = demand.loc[new_id.index]
-    vehicles = pd.DataFrame({
-        "id": new_id.to_numpy(),
-        "class": chosen["class"].to_numpy(),
-        "drivingDirection": chosen["direction"].to_numpy(dtype=np.int64),
-        "length": chosen["length"].to_numpy(dtype=np.float64),
-        "width": chosen["width"].to_numpy(dtype=np.float64),
-    })
+    vehicles = pd.DataFrame(
+        {
+            "id": new_id.to_numpy(),
+            "class": chosen["class"].to_numpy(),
+            "drivingDirection": chosen["direction"].to_numpy(dtype=np.int64),
+            "length": chosen["length"].to_numpy(dtype=np.float64),
+            "width": chosen["width"].to_numpy(dtype=np.float64),
+        }
+    )
     return tracks, vehicles

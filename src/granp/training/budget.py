@@ -60,7 +60,9 @@ def budget_callbacks(cfg, model) -> list[Callback]:
     callbacks: list[Callback] = [SamplesSeen(cfg.batch_size, cfg.max_samples)]
     if cfg.patience is not None:
         metric, mode = model.monitor  # the validation figure that also selects best.ckpt
-        callbacks.append(EarlyStopping(monitor=metric, mode=mode, patience=cfg.patience, check_on_train_epoch_end=False))
+        callbacks.append(
+            EarlyStopping(monitor=metric, mode=mode, patience=cfg.patience, check_on_train_epoch_end=False)
+        )
     return callbacks
 
 

@@ -20,7 +20,9 @@ class LitModel(L.LightningModule):
         super().__init__()
         self.save_hyperparameters()
         self.config = config
-        self.model = build_model(config["model"], model_options(config["model"], config["options"]), stats, Protocol(**protocol))
+        self.model = build_model(
+            config["model"], model_options(config["model"], config["options"]), stats, Protocol(**protocol)
+        )
         # Child modules, so they follow the model's device; their states are not saved in checkpoints.
         self.val_metrics = TrajectoryMetrics(protocol["rate_hz"])
         self.test_metrics = TrajectoryMetrics(protocol["rate_hz"])

@@ -16,8 +16,19 @@ from granp.config import TrainConfig
 from granp.datasets.datamodule import PreparedDataModule
 from granp.errors import GranpError
 from granp.models.registry import model_class
-from granp.runs import (BEST, CHECKPOINTS, LAST, ResumePoints, StepSeeds, TrainingInterrupted, atomic_checkpoint_io,
-                        check_new_run, check_resumable, mark_finished, write_run)  # fmt: skip
+from granp.runs import (
+    BEST,
+    CHECKPOINTS,
+    LAST,
+    ResumePoints,
+    StepSeeds,
+    TrainingInterrupted,
+    atomic_checkpoint_io,
+    check_new_run,  # fmt: skip
+    check_resumable,
+    mark_finished,
+    write_run,
+)
 from granp.training.budget import budget_callbacks, trainer_budget, used
 from granp.training.init import init_stats, load_init_weights
 from granp.training.lit_gan import AdversarialLitModel
@@ -63,7 +74,9 @@ def make_logger(cfg: TrainConfig, out: Path | None):
         import importlib.util
 
         if importlib.util.find_spec("tensorboard") is None:
-            raise GranpError("option 'logger': tensorboard is not installed; pip install 'granp[tensorboard]' or use --logger csv")
+            raise GranpError(
+                "option 'logger': tensorboard is not installed; pip install 'granp[tensorboard]' or use --logger csv"
+            )
         return TensorBoardLogger(out, name="logs", default_hp_metric=False) if out is not None else None
     return CSVLogger(out, name="logs") if out is not None else None
 
@@ -92,7 +105,9 @@ def train(data: str | Path, out: str | Path, cfg: TrainConfig, resume: bool = Fa
     except (ValueError, AssertionError, TypeError, RuntimeError) as exc:  # options the model's layers cannot take
         default = TrainConfig(model=cfg.model).options
         asked = ", ".join(f"{k}={v}" for k, v in cfg.options.items() if default.get(k) != v) or "its default options"
-        raise GranpError(f"model '{cfg.model}' with {asked}: {' '.join(str(exc).split()) or type(exc).__name__}") from None
+        raise GranpError(
+            f"model '{cfg.model}' with {asked}: {' '.join(str(exc).split()) or type(exc).__name__}"
+        ) from None
     dm.batch_size = module.model.loader_batch_size(cfg.batch_size)
     dm.model = module.model  # the model says how its batches are served (scene context)
     train_split = dm.splits["train"]
@@ -108,8 +123,9 @@ def train(data: str | Path, out: str | Path, cfg: TrainConfig, resume: bool = Fa
     ckpt_dir = out / CHECKPOINTS
     metric, mode = module.model.monitor
     callbacks = [
-        ModelCheckpoint(dirpath=ckpt_dir, filename=Path(BEST).stem, monitor=metric, mode=mode,
-                        enable_version_counter=False),  # fmt: skip
+        ModelCheckpoint(
+            dirpath=ckpt_dir, filename=Path(BEST).stem, monitor=metric, mode=mode, enable_version_counter=False
+        ),  # fmt: skip
         *budget_callbacks(cfg, module.model),
         ResumePoints(ckpt_dir, cfg.checkpoint_every_n_steps),
         StepSeeds(cfg.seed),
@@ -121,7 +137,9 @@ def train(data: str | Path, out: str | Path, cfg: TrainConfig, resume: bool = Fa
         logger=make_logger(cfg, out),
         callbacks=callbacks,
         plugins=[atomic_checkpoint_io()],
-        gradient_clip_val=cfg.grad_clip if module.automatic_optimization else None,  # a GAN clips its generator's itself
+        gradient_clip_val=cfg.grad_clip
+        if module.automatic_optimization
+        else None,  # a GAN clips its generator's itself
         enable_progress_bar=progress,
         enable_model_summary=False,
         num_sanity_val_steps=0,
