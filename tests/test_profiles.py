@@ -53,6 +53,22 @@ def test_unknown_profile_is_rejected():
         DatasetConfig(recordings=1, minutes=1, seed=0, profile="jam")
 
 
+@pytest.mark.parametrize(
+    "changes, message",
+    [
+        ({"recordings": 0}, "option 'recordings': must be at least 1, got 0"),
+        ({"minutes": -2}, "option 'minutes': must be positive, got -2"),
+        ({"lanes_per_direction": 4}, "option 'lanes_per_direction': must be 2 or 3, got 4"),
+        ({"flow": 0.0}, "option 'flow': must be positive"),
+        ({"seed": -1}, "option 'seed': must be in 0"),
+    ],
+)
+def test_bad_dataset_options_are_one_line_errors(changes, message):
+    with pytest.raises(GranpError) as err:
+        DatasetConfig(**{"recordings": 1, "minutes": 1, "seed": 0, **changes})
+    assert str(err.value).startswith(message) and "\n" not in str(err.value)
+
+
 def _run(root, profile, seed=0):
     cfg = DatasetConfig(recordings=1, minutes=SHORT[profile], seed=seed, profile=profile)
     simulate_dataset(root, cfg, workers=1, progress=False)

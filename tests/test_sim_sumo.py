@@ -6,6 +6,7 @@ import pytest
 
 pytest.importorskip("sumo")
 
+from granp.errors import GranpError  # noqa: E402
 from granp.sim import RawTraffic, SimConfig, simulate  # noqa: E402
 
 DENSE = SimConfig(minutes=2, seed=3, flow_upper=3300, flow_lower=3300)
@@ -152,7 +153,7 @@ def test_two_lanes_per_direction(tmp_path):
     ],
 )
 def test_invalid_configs_are_rejected(changes):
-    with pytest.raises(ValueError):
+    with pytest.raises(GranpError, match=f"option '{next(iter(changes))}': must be"):
         SimConfig(**{"minutes": 1, "seed": 0, **changes})
 
 

@@ -17,6 +17,7 @@ from granp.atomic import atomic_path
 from granp.datasets.derive import build_recording
 from granp.datasets.highd import is_complete, write_recording
 from granp.errors import GranpError
+from granp.options import at_least, positive, require
 from granp.sim.profiles import DEFAULT_PROFILE, PROFILES
 
 CONFIG_NAME = "simulation.json"
@@ -36,6 +37,11 @@ class DatasetConfig:
     def __post_init__(self) -> None:
         if self.profile not in PROFILES:
             raise GranpError(f"unknown profile '{self.profile}' (expected one of {', '.join(PROFILES)})")
+        at_least(self, 1, "recordings")
+        positive(self, "minutes")
+        require(self, "lanes_per_direction", self.lanes_per_direction in (2, 3), "2 or 3")
+        require(self, "flow", self.flow is None or self.flow > 0, "positive (veh/h) or null")
+        require(self, "seed", 0 <= self.seed < 2**32, "in 0 .. 2^32 - 1")
 
 
 def recording_flows(cfg: DatasetConfig) -> list[tuple[float, float]]:

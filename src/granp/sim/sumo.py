@@ -14,6 +14,7 @@ import numpy as np
 import pandas as pd
 from scipy.ndimage import gaussian_filter1d
 
+from granp.options import positive, require
 from granp.sim.demand import sample_types, sample_vehicles, write_routes
 from granp.sim.network import WINDOW_LENGTH, RoadLayout, build_network
 
@@ -66,22 +67,17 @@ class SimConfig:
     demand_knots_lower: tuple[tuple[float, float], ...] = ()
 
     def __post_init__(self) -> None:
-        if self.minutes <= 0:
-            raise ValueError("minutes must be positive")
-        if self.lanes_per_direction not in (2, 3):
-            raise ValueError("lanes_per_direction must be 2 or 3")
-        if self.flow_upper < 0 or self.flow_lower < 0:
-            raise ValueError("flows must not be negative")
-        if not 0.0 <= self.truck_share <= 1.0:
-            raise ValueError("truck_share must lie in [0, 1]")
-        if self.warmup_s < 0:
-            raise ValueError("warmup_s must not be negative")
-        for knots in (self.demand_knots_upper, self.demand_knots_lower):
+        positive(self, "minutes")
+        require(self, "lanes_per_direction", self.lanes_per_direction in (2, 3), "2 or 3")
+        for name in ("flow_upper", "flow_lower", "warmup_s"):
+            require(self, name, getattr(self, name) >= 0, "non-negative")
+        require(self, "truck_share", 0.0 <= self.truck_share <= 1.0, "in [0, 1]")
+        for name in ("demand_knots_upper", "demand_knots_lower"):
+            knots = getattr(self, name)
             times = [t for t, _ in knots]
-            if times != sorted(times) or any(f < 0 for _, f in knots):
-                raise ValueError("demand knots must have increasing times and non-negative factors")
-        if not 0 <= self.seed < 2**31:
-            raise ValueError("seed must lie in [0, 2**31) (SUMO's --seed is a 32-bit int)")
+            ok = times == sorted(times) and all(f >= 0 for _, f in knots)
+            require(self, name, ok, "knots with increasing times and non-negative factors")
+        require(self, "seed", 0 <= self.seed < 2**31, "in [0, 2**31) (SUMO's --seed is a 32-bit int)")
 
     @property
     def n_frames(self) -> int:
