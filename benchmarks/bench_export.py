@@ -12,7 +12,8 @@ Prints per batch size the median time of --repeats calls and target samples per 
 GRANP's eager forward runs its GAT on groups of targets by neighbour count, each padded to its
 own largest (a data-dependent saving a traced graph cannot make). So "onnx" is what a deployment
 runs, granp.export.OnnxPredictor: the same grouping on the caller's side, one onnxruntime call
-per group (the file's neighbour dimension is free); "onnx 1-call" is one call on the whole padded
+per group (the file's neighbour dimension is free; with --threads above 1 the groups run side by
+side, one thread each); "onnx 1-call" is one call on the whole padded
 batch and "torch padded" PyTorch on that same padded computation.
 """
 
@@ -31,7 +32,7 @@ import torch
 
 from granp.datasets.prepared import PreparedData
 from granp.datasets.protocol import Protocol
-from granp.export import OnnxPredictor, example_batch, export_onnx
+from granp.export import OnnxPredictor, example_batch, export_onnx, session
 from granp.runs import load_checkpoint
 
 SHIPPED = Path(__file__).resolve().parents[1] / "checkpoints" / "granp_sim.ckpt"
@@ -73,6 +74,7 @@ def main() -> None:
         print(f"export: {time.perf_counter() - t0:.1f} s, {path.stat().st_size / 1e6:.2f} MB, "
               f"max |onnx - torch| on the check batch {info['max_abs_diff']:.1e}")  # fmt: skip
         predictor = OnnxPredictor(path, args.threads)
+        one_call = session(path, args.threads)  # the predictor's own session has one thread per group
     names = info["inputs"]
     print(f"{args.ckpt}: {info['model']}, context {getattr(model.options, 'context', '-')}; {args.threads} thread(s); "
           f"batches from {args.data or 'random inputs'}")  # fmt: skip
@@ -89,7 +91,7 @@ def main() -> None:
         got = predictor(feed)
         diff = max(float(np.abs(got[k] - w.numpy()).max()) for k, w in zip(got, (want.mean, want.sigma, want.rho)))
         t_onnx = median_s(lambda f=feed: predictor(f), args.repeats)
-        t_call = median_s(lambda f=feed: predictor.session.run(None, f), args.repeats)
+        t_call = median_s(lambda f=feed: one_call.run(None, f), args.repeats)
         print(f"{n:>6} {t_torch * 1e3:>9.2f} {t_padded * 1e3:>10.2f} {t_onnx * 1e3:>8.2f} {t_call * 1e3:>10.2f} "
               f"{n / t_torch:>9.0f} {n / t_onnx:>8.0f} {t_torch / t_onnx:>9.2f}x {t_padded / t_call:>12.2f}x {diff:>9.1e}")  # fmt: skip
 

@@ -247,8 +247,11 @@ class OnnxPredictor:
     `predictor(batch)` -> {"mean_m", "sigma_m", "rho"} as numpy arrays over the batch's targets."""
 
     def __init__(self, path, threads: int = 1):
-        self.session = session(path, threads)
+        # Threads go to running groups side by side (one intra-op thread each, onnxruntime releases the GIL):
+        # measured faster than splitting each group's small operators over the threads.
+        self.session = session(path, 1)
         self.names = [i.name for i in self.session.get_inputs()]
+        self.threads = threads
 
     def __call__(self, batch: dict) -> dict:
         import numpy as np
@@ -261,7 +264,13 @@ class OnnxPredictor:
         # By target, not by scene: a scene split across groups has its windows encoded in each, but measured
         # (bench_export.py, 64-512 targets) whole-scene groups pad so much more that they were not faster.
         split = np.array_split(np.argsort(counts, kind="stable"), groups)
-        parts = [self._run(feed, group) for group in split]
+        if self.threads > 1 and groups > 1:
+            from concurrent.futures import ThreadPoolExecutor
+
+            with ThreadPoolExecutor(self.threads) as pool:  # widest (dearest) group first, for balance
+                parts = list(pool.map(lambda group: self._run(feed, group), split[::-1]))[::-1]
+        else:
+            parts = [self._run(feed, group) for group in split]
         out = {}
         for k, name in enumerate(OUTPUTS):
             out[name] = np.empty((len(counts), *parts[0][k].shape[1:]), parts[0][k].dtype)
