@@ -35,7 +35,7 @@ from granp.datasets.prepared import (
     gather_target,
     make_loader,
 )
-from granp.datasets.scenes import SceneBatches, SceneIndex, SceneOptions, SceneSet, split_vehicle_rows
+from granp.datasets.scenes import SceneBatches, SceneIndex, SceneOptions, SceneSet, SplitView, split_vehicle_rows
 from granp.errors import GranpError
 
 CONTEXTS = ("paper", "scene", "similar")
@@ -202,20 +202,12 @@ class SimilarContext:
         return SimilarSet(split, self, shift=ablation == "context")
 
 
-class SimilarSet(torch.utils.data.Dataset):
+class SimilarSet(SplitView):
     """Batches whose targets each carry their nearest bank pairs as a one-target scene ([B, k, ...] windows).
     `shift`: each target gets the neighbours of the target half a batch away (the context ablation)."""
 
     def __init__(self, split: SampleSet, source: SimilarContext, shift: bool = False):
         self.split, self.source, self.shift = split, source, shift
-
-    def __len__(self) -> int:
-        return len(self.split)
-
-    def __getattr__(self, name: str):
-        if name == "split":
-            raise AttributeError(name)
-        return getattr(self.split, name)
 
     def __getitem__(self, idx) -> dict[str, torch.Tensor]:
         idx = np.asarray(idx)

@@ -125,7 +125,22 @@ def scene_keys(split: SampleSet) -> np.ndarray:
     return np.stack([fr["recording"][rows], fr["direction"][rows], fr["k"][rows]], -1).astype(np.int64)
 
 
-class SceneSet(torch.utils.data.Dataset):
+class SplitView(torch.utils.data.Dataset):
+    """A split with more per batch: `len` and every attribute (proto, frames, s, name, find) are the
+    split's, so a view stands in for it wherever a split is read; subclasses add to `__getitem__`."""
+
+    split: SampleSet
+
+    def __len__(self) -> int:
+        return len(self.split)
+
+    def __getattr__(self, name: str):
+        if name == "split":  # not set yet (unpickling): no recursion
+            raise AttributeError(name)
+        return getattr(self.split, name)
+
+
+class SceneSet(SplitView):
     """Target batches with their scenes' context: `ds[indices]` -> batch dict.
 
     Every target gets `scene` (its scene's position in the batch), `scene_slot` (its
@@ -138,15 +153,6 @@ class SceneSet(torch.utils.data.Dataset):
     def __init__(self, split: SampleSet, index: SceneIndex, shift_steps: int = 0):
         self.split, self.index, self.shift = split, index, shift_steps
         self.keys = scene_keys(split)
-
-    def __len__(self) -> int:
-        return len(self.split)
-
-    def __getattr__(self, name: str):
-        # Everything else (proto, frames, s, name, find) is the split's, so a SceneSet stands in for it.
-        if name == "split":
-            raise AttributeError(name)
-        return getattr(self.split, name)
 
     def __getitem__(self, idx) -> dict[str, torch.Tensor]:
         idx = np.asarray(idx)
