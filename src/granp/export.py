@@ -14,6 +14,7 @@ neighbour count, as eager PyTorch runs its GAT.
 from __future__ import annotations
 
 import json
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 from granp.errors import GranpError
@@ -251,7 +252,8 @@ class OnnxPredictor:
         # measured faster than splitting each group's small operators over the threads.
         self.session = session(path, 1)
         self.names = [i.name for i in self.session.get_inputs()]
-        self.threads = threads
+        # One pool for the predictor's life: a pool per call would start threads on every batch.
+        self.pool = ThreadPoolExecutor(threads) if threads > 1 else None
 
     def __call__(self, batch: dict) -> dict:
         import numpy as np
@@ -264,11 +266,8 @@ class OnnxPredictor:
         # By target, not by scene: a scene split across groups has its windows encoded in each, but measured
         # (bench_export.py, 64-512 targets) whole-scene groups pad so much more that they were not faster.
         split = np.array_split(np.argsort(counts, kind="stable"), groups)
-        if self.threads > 1 and groups > 1:
-            from concurrent.futures import ThreadPoolExecutor
-
-            with ThreadPoolExecutor(self.threads) as pool:  # widest (dearest) group first, for balance
-                parts = list(pool.map(lambda group: self._run(feed, group), split[::-1]))[::-1]
+        if self.pool is not None and groups > 1:  # widest (dearest) group first, for balance
+            parts = list(self.pool.map(lambda group: self._run(feed, group), split[::-1]))[::-1]
         else:
             parts = [self._run(feed, group) for group in split]
         out = {}
