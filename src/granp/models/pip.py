@@ -123,7 +123,7 @@ class PiP(GridLSTM):
     def __init__(self, options: PiPOptions, stats: dict, protocol):
         self.cells = (protocol.grid_cells_lon, protocol.grid_cells_lat)
         self.cell_size = torch.tensor([protocol.cell_length_m, protocol.cell_width_m])
-        self.half = torch.tensor([protocol.half_length_m, protocol.half_width_m])
+        self.half_extent = torch.tensor([protocol.half_length_m, protocol.half_width_m])  # not "half": Module.half
         super().__init__(options, stats, protocol)
 
     def build_encoder(self):
@@ -179,7 +179,7 @@ class PiP(GridLSTM):
         has = batch["ego_mask"]
         ego = pos[torch.arange(len(pos)), batch["ego_slot"] + 1] * has[:, None].to(pos.dtype)
         d = (pos - ego[:, None]).flip(-1)  # lon, lat relative to the ego
-        half, size = self.half.to(d), self.cell_size.to(d)
+        half, size = self.half_extent.to(d), self.cell_size.to(d)
         n_cells = torch.tensor(self.cells, device=d.device)
         cell = torch.minimum(torch.floor((d + half) / size).clamp_min(0).long(), n_cells - 1)
         slot = torch.arange(pos.shape[1], device=d.device)
