@@ -11,6 +11,7 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
+from scipy.special import ndtri
 
 from granp.sim.network import LANE_WIDTH, SPEED_LIMIT
 
@@ -30,6 +31,10 @@ class Spread:
     def sample(self, rng: np.random.Generator, size: int) -> np.ndarray:
         return np.clip(rng.normal(self.mean, self.sd, size), self.low, self.high)
 
+    def quantile(self, q: np.ndarray) -> np.ndarray:
+        """The value at quantile ``q`` of the unclipped normal, clipped (what ``sample`` draws from)."""
+        return np.clip(self.mean + self.sd * ndtri(q), self.low, self.high)
+
 
 # Per-type parameters, named as SUMO's vType attributes except lc_duration
 # (seconds), which becomes the lateral speed maxSpeedLat. EIDM (SUMO's Extended
@@ -40,10 +45,14 @@ class Spread:
 # their desired speed and do not hold a gap exactly, which is what makes real
 # longitudinal motion hard to extrapolate. sigmagap/sigmaleader are errors in
 # the perceived gap and leader speed, treaction the time between action points
-# (reaction time). LC2013: lcSpeedGain/lcKeepRight trade overtaking against
-# returning to the right; with fluctuating speeds, a smaller lcSpeedGain keeps
-# the lane-change rate at highD's. Lorries keep right strongly and, their
-# desired speeds being close, rarely find an overtaking worthwhile.
+# (reaction time; 0.3-0.8 s made the crawl upstream of a broken-down merge stop and
+# go harder: brake share of a congested test split 43 % against 29 % at 0.2-0.4 s).
+# LC2013: lcSpeedGain/lcKeepRight trade overtaking against returning to the right;
+# with fluctuating speeds, a smaller lcSpeedGain keeps the lane-change rate near
+# highD's, and a keepRight of 0.5 instead of 1.2 (drivers stay out a while after
+# overtaking) cut lane changes in free flow from 0.138 to 0.106 per vehicle in the
+# window. Lorries keep right strongly and, their desired speeds being close, rarely
+# find an overtaking worthwhile.
 CAR_SPREADS = {
     "length": Spread(4.6, 0.4, 3.6, 5.6),
     "width": Spread(1.85, 0.08, 1.6, 2.05),
@@ -52,7 +61,7 @@ CAR_SPREADS = {
     "tau": Spread(1.0, 0.25, 0.6, 1.8),
     "minGap": Spread(2.5, 0.5, 1.5, 4.0),
     "lcSpeedGain": Spread(0.6, 0.25, 0.1, 1.5),
-    "lcKeepRight": Spread(1.2, 0.4, 0.3, 3.0),
+    "lcKeepRight": Spread(0.5, 0.2, 0.1, 1.5),
     "lcAssertive": Spread(1.3, 0.2, 1.0, 2.0),
     "lcCooperative": Spread(0.8, 0.2, 0.3, 1.0),
     "lc_duration": Spread(3.5, 0.6, 2.5, 5.0),
@@ -60,7 +69,7 @@ CAR_SPREADS = {
     "tPersDrive": Spread(4.0, 1.0, 2.0, 6.0),
     "sigmagap": Spread(0.05, 0.02, 0.0, 0.1),
     "sigmaleader": Spread(0.02, 0.01, 0.0, 0.05),
-    "treaction": Spread(0.5, 0.1, 0.3, 0.8),
+    "treaction": Spread(0.3, 0.05, 0.2, 0.4),
 }
 TRUCK_SPREADS = {
     "length": Spread(14.5, 3.0, 9.0, 18.75),
@@ -78,7 +87,7 @@ TRUCK_SPREADS = {
     "tPersDrive": Spread(5.0, 1.0, 3.0, 7.0),
     "sigmagap": Spread(0.05, 0.02, 0.0, 0.1),
     "sigmaleader": Spread(0.02, 0.01, 0.0, 0.05),
-    "treaction": Spread(0.5, 0.1, 0.3, 0.8),
+    "treaction": Spread(0.3, 0.05, 0.2, 0.4),
 }
 # Desired speeds in km/h, drawn per vehicle. German lorries are limited to
 # 80 km/h by law but to about 90 km/h by their governors; drivers choose
@@ -104,6 +113,13 @@ PLATOON_GAP_S = (0.8, 1.6)  # time between the departures of platoon members
 # lane, as the upstream traffic would have sorted them, keeps the other lanes
 # from being blocked by lorries moving right in front of the window.
 ENTRY_LANE_SHARES = {2: (0.45, 0.55), 3: (0.30, 0.37, 0.33)}
+# Upstream traffic has also sorted cars by speed: a car's desired speed is drawn from the
+# stratum of the car population that its entry lane carries (the slowest on the right),
+# except for this share, drawn from the whole population. Measured in free flow (4 x 4
+# minutes): lane changes to the right 0.064 -> 0.037 per vehicle in the window, to the
+# left 0.074 -> 0.095 (slow cars entering behind lorries overtake them), lane-change
+# share of the training split 8.2 -> 7.4 %.
+UNSORTED_CAR_SHARE = 0.3
 
 
 def sample_types(rng: np.random.Generator) -> pd.DataFrame:
@@ -128,6 +144,17 @@ def _lane_shares(n_lanes: int, truck_share: float) -> np.ndarray:
     if shares[0] < truck_share:
         shares = np.r_[truck_share, shares[1:] * (1 - truck_share) / shares[1:].sum()]
     return shares
+
+
+def _sorted_car_speeds(
+    rng: np.random.Generator, lane: np.ndarray, lane_shares: np.ndarray, truck_share: float
+) -> np.ndarray:
+    """Desired car speeds (km/h) by entry lane: lane k's cars hold the k-th slowest stratum of cars."""
+    car_shares = lane_shares - np.r_[truck_share, np.zeros(len(lane_shares) - 1)]
+    bounds = np.r_[0.0, np.cumsum(car_shares)] / car_shares.sum()
+    q = bounds[lane] + (bounds[lane + 1] - bounds[lane]) * rng.random(len(lane))
+    q = np.where(rng.random(len(lane)) < UNSORTED_CAR_SHARE, rng.random(len(lane)), q)
+    return CAR_DESIRED_SPEED.quantile(q)
 
 
 def demand_rate(flow: float, knots: tuple[tuple[float, float], ...], t: np.ndarray) -> np.ndarray:
@@ -197,7 +224,8 @@ def sample_vehicles(
     car_types = types.index[types["class"] == "Car"].to_numpy()
     truck_types = types.index[types["class"] == "Truck"].to_numpy()
     type_row = np.where(is_truck, rng.choice(truck_types, n), rng.choice(car_types, n))
-    desired_kmh = np.where(is_truck, TRUCK_DESIRED_SPEED.sample(rng, n), CAR_DESIRED_SPEED.sample(rng, n))
+    car_kmh = _sorted_car_speeds(rng, vehicles["lane"].to_numpy(), lane_shares, truck_share)
+    desired_kmh = np.where(is_truck, TRUCK_DESIRED_SPEED.sample(rng, n), car_kmh)
     chosen = types.loc[type_row].reset_index(drop=True)
     vehicles["sumo_id"] = [f"v{i:06d}" for i in range(n)]
     for column in ("type_id", "class", "length", "width"):
