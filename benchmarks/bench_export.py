@@ -38,15 +38,19 @@ from granp.runs import load_checkpoint
 SHIPPED = Path(__file__).resolve().parents[1] / "checkpoints" / "granp_sim.ckpt"
 
 
-def median_s(fn, repeats: int) -> float:
+def median_s(fns: list, repeats: int) -> list[float]:
+    """Median seconds of each of `fns`, timed in turn within each repeat, so that a load changing during
+    the run (a shared machine) weighs on all of them alike."""
     for _ in range(3):  # warm-up: allocator, onnxruntime's first-run planning
-        fn()
-    times = []
+        for fn in fns:
+            fn()
+    times = [[] for _ in fns]
     for _ in range(repeats):
-        t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
-    return statistics.median(times)
+        for fn, spent in zip(fns, times):
+            t0 = time.perf_counter()
+            fn()
+            spent.append(time.perf_counter() - t0)
+    return [statistics.median(spent) for spent in times]
 
 
 def batches(model, protocol, sizes: list[int], data: str | None) -> dict[int, dict]:
@@ -85,13 +89,13 @@ def main() -> None:
         n = len(batch["hist"])
         with torch.no_grad():
             want = model.predict(batch)
-            t_torch = median_s(lambda b=batch: model.predict(b), args.repeats)
+            got = predictor(feed)
+            diff = max(float(np.abs(got[k] - w.numpy()).max()) for k, w in zip(got, (want.mean, want.sigma, want.rho)))
+            t_torch, t_onnx = median_s([lambda b=batch: model.predict(b), lambda f=feed: predictor(f)], args.repeats)
             with mock.patch("torch.compiler.is_compiling", return_value=True):
-                t_padded = median_s(lambda b=batch: model.predict(b), args.repeats)
-        got = predictor(feed)
-        diff = max(float(np.abs(got[k] - w.numpy()).max()) for k, w in zip(got, (want.mean, want.sigma, want.rho)))
-        t_onnx = median_s(lambda f=feed: predictor(f), args.repeats)
-        t_call = median_s(lambda f=feed: one_call.run(None, f), args.repeats)
+                t_padded, t_call = median_s(
+                    [lambda b=batch: model.predict(b), lambda f=feed: one_call.run(None, f)], args.repeats
+                )
         print(f"{n:>6} {t_torch * 1e3:>9.2f} {t_padded * 1e3:>10.2f} {t_onnx * 1e3:>8.2f} {t_call * 1e3:>10.2f} "
               f"{n / t_torch:>9.0f} {n / t_onnx:>8.0f} {t_torch / t_onnx:>9.2f}x {t_padded / t_call:>12.2f}x {diff:>9.1e}")  # fmt: skip
 

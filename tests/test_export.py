@@ -12,6 +12,8 @@ from conftest import TINY_MODEL_OPTIONS
 from granp.cli import main
 from granp.config import TrainConfig
 from granp.datasets.prepared import PreparedData
+from granp.distributions import GaussianMixture
+from granp.export import MIXTURE_OUTPUTS, OUTPUTS, OnnxPredictor
 from granp.runs import load_checkpoint
 
 SHIPPED = Path(__file__).resolve().parents[1] / "checkpoints" / "granp_sim.ckpt"  # scene context
@@ -34,15 +36,20 @@ def _onnx_vs_torch(ckpt, path, data, n=300) -> tuple[float, list[str]]:
     got = session.run(None, {k: batch[k].numpy() for k in names})
     with torch.no_grad():
         pred = model.predict(batch)
-    assert got[0].shape == (len(batch["hist"]), 25, 2)
-    return max(float(np.abs(g - w.numpy()).max()) for g, w in zip(got, (pred.mean, pred.sigma, pred.rho))), names
+    if isinstance(pred, GaussianMixture):  # its parameters: weights, then each component's mean, sigma, rho
+        want = (pred.weights, pred.components.mean, pred.components.sigma, pred.components.rho)
+        assert got[0].shape == (len(batch["hist"]), 6) and got[1].shape == (len(batch["hist"]), 6, 25, 2)
+        assert np.allclose(got[0].sum(1), 1, atol=1e-5)
+    else:
+        want = (pred.mean, pred.sigma, pred.rho)
+        assert got[0].shape == (len(batch["hist"]), 25, 2)
+    assert [o.name for o in session.get_outputs()] == list(MIXTURE_OUTPUTS if len(want) == 4 else OUTPUTS)
+    return max(float(np.abs(g - w.numpy()).max()) for g, w in zip(got, want, strict=True)), names
 
 
 def _grouped_vs_torch(ckpt, path, data, n=300) -> tuple[float, list[int]]:
     """OnnxPredictor on the first test batch of `n` targets: the largest |difference| from PyTorch and the
     neighbour slots of each onnxruntime call it made."""
-    from granp.export import OnnxPredictor
-
     model = load_checkpoint(ckpt).model
     batch = next(iter(model.make_loader(model.prediction_set(PreparedData(data).split("test")), n, training=False)))
     predictor, slots = OnnxPredictor(path), []
@@ -54,7 +61,7 @@ def _grouped_vs_torch(ckpt, path, data, n=300) -> tuple[float, list[int]]:
     with torch.no_grad():
         pred = model.predict(batch)
     assert got["mean_m"].shape == (len(batch["hist"]), 25, 2)
-    assert slots[-1] == int(batch["nbr_mask"].sum(1).max())  # the last group holds the largest count
+    assert max(slots) == int(batch["nbr_mask"].sum(1).max())  # the widest group holds the largest count
     return max(float(np.abs(got[k] - w.numpy()).max()) for k, w in zip(got, (pred.mean, pred.sigma, pred.rho))), slots
 
 
@@ -79,10 +86,10 @@ def test_scene_context_as_inputs(tiny_prepared, tmp_path, capsys):
     diff, names = _onnx_vs_torch(SHIPPED, out, tiny_prepared)
     assert {"ctx_hist", "ctx_fut", "ctx_fut_mask", "ctx_mask", "scene", "point"} <= set(names)
     assert diff <= TOLERANCE
-    # The caller's grouping by neighbour count (as the eager GAT groups): 4 groups of 75, each cut to its own largest.
+    # The caller's grouping (by neighbour count as the eager GAT groups, or whole scenes), each cut to its own largest.
     diff, slots = _grouped_vs_torch(SHIPPED, out, tiny_prepared)
     assert diff <= TOLERANCE
-    assert len(slots) == 4 and slots == sorted(slots) and slots[0] < slots[-1], slots
+    assert len(slots) in (4, OnnxPredictor.SCENE_GROUPS) and min(slots) < max(slots), slots
 
 
 def test_a_baseline(tiny_prepared, tmp_path, capsys):
@@ -96,17 +103,41 @@ def test_a_baseline(tiny_prepared, tmp_path, capsys):
     assert diff <= TOLERANCE
 
 
-def test_a_mixture_model_is_refused_in_one_line(tiny_prepared, tmp_path, capsys):
+@pytest.mark.parametrize("kind", ["cslstm", "pip"])
+def test_a_mixture_model_exports_its_parameters(kind, tiny_prepared, tmp_path, capsys):
     from granp.training.train import train
 
-    cfg = TrainConfig(model="cslstm", options=TINY_MODEL_OPTIONS["cslstm"], max_steps=1, batch_size=32)
+    cfg = TrainConfig(model=kind, options=TINY_MODEL_OPTIONS[kind], max_steps=1, batch_size=32)
     ckpt = train(tiny_prepared, tmp_path / "run", cfg, progress=False)
-    out = tmp_path / "cslstm.onnx"
-    capsys.readouterr()  # training's own warnings
-    assert main(["export", "--ckpt", str(ckpt), "--out", str(out)]) == 2
-    err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and "predicts a GaussianMixture" in err[0], err
-    assert not out.exists()
+    out = tmp_path / f"{kind}.onnx"
+    _export(ckpt, out, capsys)
+    diff, names = _onnx_vs_torch(ckpt, out, tiny_prepared)
+    assert diff <= TOLERANCE
+    if kind == "pip":  # the ego's planned future is an input
+        assert {"ego_fut", "ego_mask", "ego_cell", "ego_slot"} <= set(names)
+
+
+def test_sgan_takes_its_noise_as_an_input(tiny_prepared, tmp_path, capsys):
+    from granp.training.train import train
+
+    cfg = TrainConfig(model="sgan", options=TINY_MODEL_OPTIONS["sgan"], max_steps=2, batch_size=32)
+    ckpt = train(tiny_prepared, tmp_path / "run", cfg, progress=False)
+    out = tmp_path / "sgan.onnx"
+    _export(ckpt, out, capsys)
+    model = load_checkpoint(ckpt).model
+    batch = next(iter(model.make_loader(PreparedData(tiny_prepared).split("test"), 200, training=False)))
+    session = onnxruntime.InferenceSession(str(out), providers=["CPUExecutionProvider"])
+    assert [i.name for i in session.get_inputs()] == ["hist", "nbr_hist", "nbr_mask", "noise"]
+    k, z = model.options.eval_samples, model.options.noise_dim
+    feed = {k: batch[k].numpy() for k in ("hist", "nbr_hist", "nbr_mask")}
+    # predict's own draws, as documented: the same noise gives PyTorch's fitted Gaussian
+    feed["noise"] = torch.randn((k, len(batch["hist"]), z), generator=model.generator()).numpy()
+    got = session.run(None, feed)
+    with torch.no_grad():
+        pred = model.predict(batch)
+    assert max(float(np.abs(g - w.numpy()).max()) for g, w in zip(got, (pred.mean, pred.sigma, pred.rho))) <= TOLERANCE
+    other = session.run(None, {**feed, "noise": -feed["noise"]})[0]
+    assert np.abs(other - got[0]).max() > 1e-3  # the noise is used, not ignored
 
 
 def test_bad_paths_are_one_line_and_write_nothing(tiny_run, tmp_path, capsys):

@@ -6,9 +6,9 @@ scene's windows are inputs. Inputs are the tensors of a prepared batch
 (granp.datasets.prepared.SampleSet.batch; scene context: granp.datasets.scenes.SceneSet),
 in the travel frame, metres, m/s, m/s^2, relative to each target's position at t; the
 model reads only some of them, and the file takes exactly those (INPUTS, in that order).
-Outputs: the bivariate Gaussian per future step (OUTPUTS). Every size named below
-(B, N, S, M) is free in the file. OnnxPredictor runs a file on a prepared batch grouped by
-neighbour count, as eager PyTorch runs its GAT.
+Outputs: the bivariate Gaussian per future step (OUTPUTS), or a mixture's parameters
+(MIXTURE_OUTPUTS). Every size named below (B, N, S, M) is free in the file. OnnxPredictor runs
+a file on a prepared batch grouped by neighbour count, as eager PyTorch runs its GAT.
 """
 
 from __future__ import annotations
@@ -60,6 +60,20 @@ INPUTS = {
         "scene context: the window's lon, lat (m, absolute) and step k at its reference step",
     ),
     "ctx_vehicle": (("S", "M"), "int64", "scene context: the window's vehicle id"),
+    "ego_fut": (
+        ("B", "F", 2),
+        "float32",
+        "PiP: the ego vehicle's planned future (lat, lon, m, relative to the target at t); zero where no ego",
+    ),
+    "ego_mask": (("B",), "bool", "PiP: the sample has an ego vehicle"),
+    "ego_cell": (("B", 2), "int64", "PiP: the ego's grid cell: longitudinal index, lateral index"),
+    "ego_slot": (("B",), "int64", "PiP: the ego's index among the target's neighbour slots (0 where none)"),
+    "noise": (
+        ("K", "B", "Z"),
+        "float32",
+        "S-GAN: the generator's standard normal noise, K = eval_samples draws of Z = noise_dim per target "
+        "(granp's predict: torch.randn((K, B, Z), generator=torch.Generator().manual_seed(sample_seed)))",
+    ),
 }
 OUTPUTS = {
     "mean_m": (
@@ -69,6 +83,18 @@ OUTPUTS = {
     ),
     "sigma_m": (("B", "F", 2), "float32", "standard deviation of lat and lon per future step, metres"),
     "rho": (("B", "F"), "float32", "correlation of lat and lon per future step"),
+}
+# A model that predicts a mixture (CS-LSTM, PiP: K = 6 manoeuvres, 3 lateral x 2 longitudinal) exports its
+# parameters instead; its point prediction is the mean of the most probable component.
+MIXTURE_OUTPUTS = {
+    "weights": (
+        ("B", "K"),
+        "float32",
+        "mixture: each component's probability (the manoeuvre probabilities), summing to one over K",
+    ),
+    "mean_m": (("B", "K", "F", 2), "float32", "mixture: each component's mean position (lat, lon), metres"),
+    "sigma_m": (("B", "K", "F", 2), "float32", "mixture: each component's standard deviation of lat and lon"),
+    "rho": (("B", "K", "F"), "float32", "mixture: each component's correlation of lat and lon"),
 }
 # Example sizes for tracing: all different from each other and from the fixed sizes, so no size is
 # mistaken for another (torch.export would tie equal sizes together).
@@ -85,6 +111,8 @@ def example_batch(protocol, sizes: dict, seed: int = 0) -> dict:
     batch = {}
     for name, (shape, dtype, _) in INPUTS.items():
         dims = [d if isinstance(d, int) else fixed.get(d, sizes.get(d)) for d in shape]
+        if None in dims:  # sized by the model (S-GAN's noise): the export adds it
+            continue
         if dtype == "bool":
             batch[name] = torch.rand(dims, generator=g) > 0.2
         elif dtype == "int64":
@@ -99,6 +127,8 @@ def example_batch(protocol, sizes: dict, seed: int = 0) -> dict:
     batch["adj"] = batch["adj"].abs().clamp(max=1.0) * (node[:, None, :, None] & node[:, None, None, :])
     cells = torch.tensor([protocol.grid_cells_lon, protocol.grid_cells_lat])
     batch["nbr_cell"] = batch["nbr_cell"] % cells
+    batch["ego_cell"] = batch["ego_cell"] % cells
+    batch["ego_slot"] = batch["ego_slot"] % sizes["N"]
     batch["scene"] = torch.arange(sizes["B"]) % sizes["S"]  # every scene has a target
     return batch
 
@@ -127,13 +157,22 @@ class _ReadKeys(dict):
 def _predictor(model, names: list[str]):
     import torch
 
+    from granp.distributions import GaussianMixture
+
     class Predict(torch.nn.Module):  # not put in eval mode again: that would drop GRANP's encoded context
         def __init__(self):
             super().__init__()
             self.model = model
 
         def forward(self, *xs):
-            pred = self.model.predict(dict(zip(names, xs)))
+            batch = dict(zip(names, xs))
+            if "noise" in batch:  # S-GAN: the Gaussian fitted to the futures generated from the given noise
+                samples = self.model.sample(batch, len(batch["noise"]), noise=batch["noise"])
+                pred = self.model.fit_gaussian(samples)
+                return pred.mean, pred.sigma, pred.rho
+            pred = self.model.predict(batch)
+            if isinstance(pred, GaussianMixture):
+                return pred.weights, pred.components.mean, pred.components.sigma, pred.components.rho
             return pred.mean, pred.sigma, pred.rho
 
     return Predict()
@@ -180,18 +219,33 @@ def export_onnx(ckpt: str | Path, out: str | Path) -> dict:
     module = load_checkpoint(ckpt)  # in eval mode
     model, kind = module.model, module.hparams.config["model"]
     protocol = Protocol(**module.hparams.protocol)
-    trace = example_batch(protocol, _TRACE_SIZES)
+    trace, check = example_batch(protocol, _TRACE_SIZES), example_batch(protocol, _CHECK_SIZES, seed=1)
     probe = _ReadKeys(trace)
-    with torch.no_grad():
-        pred = model.predict(probe)  # also encodes and caches a stored context set: the export bakes it in
-    if not all(hasattr(pred, a) for a in ("mean", "sigma", "rho")):
+    try:
+        with torch.no_grad():
+            pred = model.predict(probe)  # also encodes and caches a stored context set: the export bakes it in
+    except KeyError as exc:
+        raise GranpError(
+            f"{ckpt}: a {kind} model reads '{exc.args[0]}', which granp export does not provide as an input"
+        ) from None
+    from granp.distributions import GaussianMixture
+
+    if isinstance(pred, GaussianMixture) and pred.weights.dim() == 2:
+        outputs = MIXTURE_OUTPUTS
+    elif all(hasattr(pred, a) for a in ("mean", "sigma", "rho")) and not isinstance(pred, GaussianMixture):
+        outputs = OUTPUTS
+    else:
         raise GranpError(f"{ckpt}: a {kind} model predicts a {type(pred).__name__}; granp export writes models "
-                         "whose prediction is one bivariate Gaussian per step")  # fmt: skip
+                         "whose prediction is one bivariate Gaussian per step or a mixture with weights per sample")  # fmt: skip
     unknown = [k for k in probe.read if k not in INPUTS]
     if unknown:
         raise GranpError(
             f"{ckpt}: a {kind} model reads '{unknown[0]}', which granp export does not provide as an input"
         )
+    if getattr(model, "adversarial", False):  # a generator: its noise, drawn inside predict, becomes an input
+        probe.read.append("noise")
+        for batch in (trace, check):
+            batch["noise"] = torch.randn(model.options.eval_samples, len(batch["hist"]), model.options.noise_dim)
     names = [n for n in INPUTS if n in probe.read]
     net = _predictor(model, names)
     args = tuple(trace[n] for n in names)
@@ -201,8 +255,9 @@ def export_onnx(ckpt: str | Path, out: str | Path) -> dict:
         with torch.no_grad():
             program = torch.export.export(net, args, dynamic_shapes=(_dynamic_shapes(names),), strict=True)
             onnx_program = torch.onnx.export(
-                program, input_names=names, output_names=list(OUTPUTS), dynamo=True, verbose=False
-            )
+                program, input_names=names, output_names=list(outputs), dynamo=True, verbose=False,
+                custom_translation_table=_translations(),
+            )  # fmt: skip
     except Exception as exc:  # torch.export and the ONNX translation raise many kinds; the first line says what
         first = next((line for line in str(exc).splitlines() if line.strip()), "")
         raise GranpError(
@@ -213,17 +268,37 @@ def export_onnx(ckpt: str | Path, out: str | Path) -> dict:
     proto = onnx_program.model_proto
     meta = {"granp_version": __version__, "model": kind, "context": str(getattr(model.options, "context", "")),
             "protocol": json.dumps(protocol.to_dict()), "inputs": json.dumps({n: INPUTS[n] for n in names}),
-            "outputs": json.dumps(OUTPUTS), "checkpoint": Path(ckpt).name}  # fmt: skip
+            "outputs": json.dumps(outputs), "checkpoint": Path(ckpt).name}  # fmt: skip
     for key, value in meta.items():
         proto.metadata_props.add(key=key, value=value)
     with atomic_path(out) as tmp:
         onnx.save(proto, tmp)
-        diff = max_difference(tmp, net, example_batch(protocol, _CHECK_SIZES, seed=1), names, onnxruntime)
+        diff = max_difference(tmp, net, check, names, onnxruntime)
         if not diff <= 1e-4:
             raise GranpError(
                 f"{ckpt}: the ONNX model differs from PyTorch by {diff:.2g} on a check batch; nothing written"
             )
-    return {"out": str(out), "model": kind, "inputs": names, "outputs": list(OUTPUTS), "max_abs_diff": diff}
+    return {"out": str(out), "model": kind, "inputs": names, "outputs": list(outputs), "max_abs_diff": diff}
+
+
+def _translations() -> dict:
+    """How some aten operators are written in ONNX, where the default translation runs slowly in onnxruntime."""
+    import torch
+    from onnxscript import opset18 as op
+
+    def softmax(self, dim: int, half_to_float: bool = False):
+        # onnxruntime's Softmax over an axis other than the last transposes it to the end and back (measured
+        # 3.5x the time of PyTorch for the GAT's [G, V, heads, V'] over V); its reductions over an inner axis do not.
+        if dim % len(self.shape) == len(self.shape) - 1:
+            return op.Softmax(self, axis=-1)
+        axes = op.Constant(value_ints=[dim])
+        e = op.Exp(op.Sub(self, op.ReduceMax(self, axes, keepdims=1)))
+        return op.Div(e, op.ReduceSum(e, axes, keepdims=1))
+
+    def softmax_int(self, dim: int, dtype: int = -1):
+        return softmax(self, dim)
+
+    return {torch.ops.aten._softmax.default: softmax, torch.ops.aten.softmax.int: softmax_int}
 
 
 def session(path, threads: int = 1):
@@ -241,19 +316,23 @@ def session(path, threads: int = 1):
 class OnnxPredictor:
     """Runs an exported file on a prepared batch grouped as eager GRANP groups its GAT: targets sorted by
     neighbour count in groups (as many as RecurrentGraphEmbedding makes), one onnxruntime call per group with
-    the neighbour slots cut to the group's own largest count and, with scene context, the scenes to the
-    group's own; the outputs are put back in the batch's order (each target's prediction does not depend
-    on the other targets of the call, so the grouping changes only the time). Why: the traced graph cannot
-    group (the counts are data), and one call pads every target's graph to the batch's slots (GAT cost V^2).
-    `predictor(batch)` -> {"mean_m", "sigma_m", "rho"} as numpy arrays over the batch's targets."""
+    the neighbour slots cut to the group's own largest count and, with scene context, only the group's scenes
+    and their used window slots (or, where a cost estimate says it is cheaper, whole scenes in SCENE_GROUPS
+    groups: a scene split over groups has its windows encoded in each); the outputs are put back in the batch's order (each target's prediction does
+    not depend on the other targets of the call, so the grouping changes only the time). Why: the traced graph
+    cannot group (the counts are data), and one call pads every target's graph to the batch's slots (GAT cost
+    V^2). `predictor(batch)` -> {"mean_m", "sigma_m", "rho"} as numpy arrays over the batch's targets."""
 
     def __init__(self, path, threads: int = 1):
         # Threads go to running groups side by side (one intra-op thread each, onnxruntime releases the GIL):
         # measured faster than splitting each group's small operators over the threads.
         self.session = session(path, 1)
         self.names = [i.name for i in self.session.get_inputs()]
-        # One pool for the predictor's life: a pool per call would start threads on every batch.
-        self.pool = ThreadPoolExecutor(threads) if threads > 1 else None
+        # The calls run on the predictor's own threads (one pool for its life), which flush denormals: the
+        # GAT's tiny edge weights and masked logits underflow exp, and onnxruntime's CPU kernels take several
+        # times longer on denormal numbers (measured: the GAT softmax 3.2x; its own set_denormal_as_zero option
+        # changed nothing in the released CPU build). The caller's thread is left as it is.
+        self.pool = ThreadPoolExecutor(threads, initializer=_flush_denormals)
 
     def __call__(self, batch: dict) -> dict:
         import numpy as np
@@ -263,19 +342,49 @@ class OnnxPredictor:
         feed = {n: np.asarray(batch[n]) for n in self.names}
         counts = feed["nbr_mask"].sum(1)
         groups = max(1, min(GAT_GROUPS, len(counts) // GAT_GROUP_MIN))
-        # By target, not by scene: a scene split across groups has its windows encoded in each, but measured
-        # (bench_export.py, 64-512 targets) whole-scene groups pad so much more that they were not faster.
         split = np.array_split(np.argsort(counts, kind="stable"), groups)
-        if self.pool is not None and groups > 1:  # widest (dearest) group first, for balance
-            parts = list(self.pool.map(lambda group: self._run(feed, group), split[::-1]))[::-1]
-        else:
-            parts = [self._run(feed, group) for group in split]
+        if "scene" in feed and groups > 1:  # a scene split over groups has its windows encoded in each
+            by_scene = self._scene_groups(counts, feed["scene"], len(feed["ctx_mask"]), self.SCENE_GROUPS)
+            windows = feed["ctx_mask"].sum(1)
+            split = min(split, by_scene, key=lambda s: self._cost(s, counts, feed["scene"], windows))
+        # Widest (dearest) group first, for balance when groups run side by side.
+        parts = list(self.pool.map(lambda group: self._run(feed, group), split[::-1]))[::-1]
         out = {}
         for k, name in enumerate(OUTPUTS):
             out[name] = np.empty((len(counts), *parts[0][k].shape[1:]), parts[0][k].dtype)
             for group, part in zip(split, parts):
                 out[name][group] = part[k]
         return out
+
+    # Relative cost of a group (fitted to OnnxPredictor's times over both ways of grouping, 128 and 512
+    # targets of the test set of tests/conftest.py, shipped checkpoint, this 2-core CPU): per target and
+    # squared node count of the group, per window encoded, per target and window slot of the group.
+    COST = {"node2": 0.68, "window": 1.94, "slot": 1.23}
+    SCENE_GROUPS = 6
+
+    @staticmethod
+    def _scene_groups(counts, scene, scenes: int, k: int) -> list:
+        """Whole scenes sorted by their largest neighbour count, in about k groups of equal targets."""
+        import numpy as np
+
+        top = np.zeros(scenes, counts.dtype)
+        np.maximum.at(top, scene, counts)
+        order = np.lexsort((scene, top[scene]))
+        ends = np.flatnonzero(np.diff(np.r_[scene[order], -1]) != 0) + 1  # where each scene's targets end
+        at = np.minimum(np.searchsorted(ends, np.arange(1, k) * len(counts) / k), len(ends) - 1)
+        cuts = np.unique(ends[at])
+        return np.split(order, cuts[cuts < len(counts)])
+
+    def _cost(self, split: list, counts, scene, windows) -> float:
+        import numpy as np
+
+        cost = 0.0
+        for group in split:
+            used = windows[np.unique(scene[group])]
+            v = int(counts[group].max()) + 1
+            cost += self.COST["node2"] * len(group) * v * v + self.COST["window"] * used.sum()
+            cost += self.COST["slot"] * len(group) * used.max()
+        return cost
 
     def _run(self, feed: dict, group):
         import numpy as np
@@ -291,13 +400,20 @@ class OnnxPredictor:
             if "N+1" in shape:
                 value = value[..., : n + 1, : n + 1]
             cut[name] = value
-        if "scene" in cut:  # only the group's scenes: the file encodes every scene it is given
+        if "scene" in cut:  # only the group's scenes and their used slots: the file encodes every scene it is given
             used, inverse = np.unique(cut["scene"], return_inverse=True)
             cut["scene"] = inverse.astype(np.int64)
+            m = max(1, int(feed["ctx_mask"][used].sum(1).max()))
             for name in cut:
                 if INPUTS[name][0][0] == "S":
-                    cut[name] = feed[name][used]
+                    cut[name] = feed[name][used, :m]
         return self.session.run(None, cut)
+
+
+def _flush_denormals() -> None:
+    import torch
+
+    torch.set_flush_denormal(True)  # sets this thread's SSE/NEON control register: tiny values become 0
 
 
 def max_difference(path, net, batch: dict, names: list[str], onnxruntime) -> float:

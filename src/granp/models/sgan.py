@@ -241,11 +241,15 @@ class SGAN(TrajectoryModel):
         pooled = pooled.masked_fill(~valid[..., None], float("-inf")).max(1).values
         return self.context_mlp(torch.cat([h, pooled], -1))
 
-    def sample(self, batch: dict, k: int, generator: torch.Generator | None = None) -> torch.Tensor:
-        """k generated futures per target: positions [k, B, T, 2] in metres."""
+    def sample(
+        self, batch: dict, k: int, generator: torch.Generator | None = None, noise: torch.Tensor | None = None
+    ) -> torch.Tensor:
+        """k generated futures per target: positions [k, B, T, 2] in metres. `noise` [k, B, noise_dim]: the
+        generator's standard normal input, drawn here (from `generator`) unless given (granp export)."""
         ctx = self.encode(batch)
         b = len(ctx)
-        noise = torch.randn((k, b, self.options.noise_dim), generator=generator, device=ctx.device)
+        if noise is None:
+            noise = torch.randn((k, b, self.options.noise_dim), generator=generator, device=ctx.device)
         h0 = torch.cat([ctx.expand(k, -1, -1), noise], -1).reshape(1, k * b, -1)
         state = (h0, torch.zeros_like(h0))
         hist = batch["hist"][..., :2]
