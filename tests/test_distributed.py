@@ -64,18 +64,31 @@ def _read_metrics(path) -> dict:
     return {k: float(v) for k, v in rows[0].items() if v}
 
 
-def test_ddp_on_two_cpu_processes_logs_the_metrics_of_the_whole_validation_split(tiny_prepared, tmp_path):
-    from granp.evaluate import evaluate
+def _ddp_cmd(data, cfg, out, *extra) -> list[str]:
+    return [sys.executable, "-m", "granp.cli", "train", "--data", str(data), "--out", str(out), "--config", str(cfg),
+            "--max-epochs", "1", "--accelerator", "cpu", "--devices", "2", "--strategy", "ddp", "--quiet", *extra]  # fmt: skip
 
-    cfg = tmp_path / "tiny.yaml"
+
+ENV = {**os.environ, "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}  # bit-identical floats: one thread everywhere
+
+
+@pytest.fixture(scope="module")
+def ddp_run(tiny_prepared, tmp_path_factory):
+    """One uninterrupted epoch of DDP on two CPU processes."""
+    root = tmp_path_factory.mktemp("ddp")
+    cfg = root / "tiny.yaml"
     cfg.write_text(yaml.safe_dump({"batch_size": 48, "options": {"hidden": 16, "heads": 2, "context": "paper", "context_size": 16,
                                                                   "eval_context_size": 32, "z_samples": 3}}))  # fmt: skip
-    out = tmp_path / "run"
-    cmd = [sys.executable, "-m", "granp.cli", "train", "--data", str(tiny_prepared), "--out", str(out), "--config", str(cfg),
-           "--max-epochs", "1", "--accelerator", "cpu", "--devices", "2", "--strategy", "ddp", "--quiet"]  # fmt: skip
-    env = {**os.environ, "OMP_NUM_THREADS": "1"}
-    proc = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=300)
+    out = root / "run"
+    proc = subprocess.run(_ddp_cmd(tiny_prepared, cfg, out), capture_output=True, text=True, env=ENV, timeout=300)
     assert proc.returncode == 0, proc.stderr[-3000:]
+    return {"cfg": cfg, "out": out, "proc": proc}
+
+
+def test_ddp_on_two_cpu_processes_logs_the_metrics_of_the_whole_validation_split(tiny_prepared, ddp_run):
+    from granp.evaluate import evaluate
+
+    out, proc = ddp_run["out"], ddp_run["proc"]
     assert "GLOBAL_RANK: 1, MEMBER: 2/2" in proc.stderr  # two processes really ran
     logged = _read_metrics(next(out.glob("logs/version_*/metrics.csv")))
     best = out / "checkpoints" / "best.ckpt"
@@ -91,3 +104,36 @@ def test_ddp_on_two_cpu_processes_logs_the_metrics_of_the_whole_validation_split
                               drop_last=True)  # fmt: skip
     assert torch.load(best, weights_only=True)["global_step"] == len(epoch) // 2
     assert proc.stdout.count("best checkpoint") == 1
+
+
+def test_ddp_interrupted_by_ctrl_c_resumes_to_the_uninterrupted_weights(tiny_prepared, ddp_run, tmp_path):
+    import signal
+    import time
+
+    out = tmp_path / "run"
+    cmd = _ddp_cmd(tiny_prepared, ddp_run["cfg"], out, "--checkpoint-every", "2")
+    # Its own process group: Ctrl-C in a terminal signals the launcher and the second process alike.
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=ENV,
+                            start_new_session=True)  # fmt: skip
+    deadline = time.monotonic() + 300
+    while not (out / "checkpoints" / "last.ckpt").exists():
+        assert proc.poll() is None, proc.communicate()
+        assert time.monotonic() < deadline
+        time.sleep(0.02)
+    os.killpg(proc.pid, signal.SIGINT)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130, err[-3000:]
+    last = ddp_run["out"] / "checkpoints" / "last.ckpt"
+    assert (
+        0
+        < torch.load(out / "checkpoints" / "last.ckpt", weights_only=True)["global_step"]
+        < torch.load(last, weights_only=True)["global_step"]
+    )  # stopped mid-epoch
+    resumed = subprocess.run(_ddp_cmd(tiny_prepared, ddp_run["cfg"], out, "--resume"), capture_output=True, text=True,
+                             env=ENV, timeout=300)  # fmt: skip
+    assert resumed.returncode == 0, resumed.stderr[-3000:]
+    want, got = (torch.load(p, weights_only=True)["state_dict"] for p in (last, out / "checkpoints" / "last.ckpt"))
+    assert want.keys() == got.keys()
+    for k, v in want.items():
+        if torch.is_tensor(v):
+            assert torch.equal(v, got[k]), k
