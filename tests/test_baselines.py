@@ -7,8 +7,10 @@ from scipy.stats import multivariate_normal
 
 from conftest import TINY_MODEL_OPTIONS as TINY
 from granp.config import TrainConfig
+from granp.datasets.ego import EgoSet
 from granp.datasets.prepared import PreparedData
 from granp.distributions import BivariateGaussian, GaussianMixture
+from granp.errors import GranpError
 from granp.evaluate import evaluate
 from granp.layers.social_pooling import CELL_LENGTH_M, lane_grid_index, social_tensor
 from granp.models.registry import build_model, model_class
@@ -135,6 +137,24 @@ def test_mse_pretraining_then_nll(name, data):
     first, later = model.training_loss(batch, epoch=1), model.training_loss(batch, epoch=2)
     torch.testing.assert_close(first["loss"].detach(), first["mse_m2"])
     torch.testing.assert_close(later["loss"].detach(), later["nll_nats"] + later["maneuver_ce"])
+
+
+@pytest.mark.parametrize("name", ["slstm", "cslstm", "nlslstm", "pip"])
+def test_inputs_option_chooses_what_the_encoder_reads(name, data):
+    """`kinematics` reads the history's speed and acceleration; `positions` (the original) does not."""
+    split = data.split("test")
+    batch = (EgoSet(split) if name == "pip" else split)[np.arange(8)]
+    with_kin = {**batch, "hist": batch["hist"].clone(), "nbr_hist": batch["nbr_hist"].clone()}
+    with_kin["hist"][..., 2:] += 3.0
+    with_kin["nbr_hist"][..., 2:] += 3.0
+    for inputs, n_in in (("positions", 2), ("kinematics", 4)):
+        torch.manual_seed(0)
+        model = _model(name, data, inputs=inputs).eval()
+        assert model.history_inputs(batch["hist"]).shape == (8, 16, n_in)
+        moved = (model.predict(with_kin).mean - model.predict(batch).mean).abs().max().item()
+        assert (moved > 1e-4) == (inputs == "kinematics"), (inputs, moved)
+    with pytest.raises(GranpError, match="option inputs: 'speed' is not one of positions, kinematics"):
+        model_class(name).Options(inputs="speed")
 
 
 def test_cslstm_prediction_ignores_manoeuvre_labels(data):

@@ -21,7 +21,9 @@ def data(tiny_prepared):
 @pytest.fixture(scope="module")
 def model(data):
     torch.manual_seed(0)
-    m = PiP(PiPOptions(**TINY_MODEL_OPTIONS["pip"]), data.stats, data.protocol)
+    # Positions only: with random weights, kinematics' larger neighbour features win the max-pool
+    # that merges the neighbour and plan grids for some samples, hiding the plan there.
+    m = PiP(PiPOptions(**TINY_MODEL_OPTIONS["pip"], inputs="positions"), data.stats, data.protocol)
     m.setup_training(data.split("train"), seed=0)
     # Random last layers: an untrained decoder starts at zero and would hide what reaches the output.
     for p in m.parameters():

@@ -16,8 +16,10 @@ Gaussians form a mixture weighted by P(lat) P(lon) (a GaussianMixture: its mean 
 most probable manoeuvre's, as the original's RMSE; its NLL the mixture's, as the
 original's NLL).
 
-Our choices: inputs are the (lat, lon) positions relative to the target at t, z-scored
-with the training split's history statistics (the original used raw feet); outputs
+Our choices: inputs by option `inputs`: `positions` (the original's (lat, lon) relative to
+the target at t) or `kinematics` (the default: also speed and acceleration, the four
+features GRANP reads), z-scored with the training split's history statistics (the
+original used raw feet); outputs
 follow option `decoding` (granp.models.decoding: `absolute` is the original's, in units
 of the training split's pooled future statistics; the default `cv_residual` decodes
 around constant velocity; sigma = unit * exp(raw) + `sigma_floor_m`); the lane of a neighbour comes from its lateral offset (no
@@ -35,6 +37,7 @@ import torch
 import torch.nn.functional as F
 
 from granp.distributions import GaussianMixture
+from granp.errors import GranpError
 from granp.layers.lstm_encoder import TrackEncoder, apply_valid
 from granp.layers.maneuver_decoder import ManeuverDecoder
 from granp.layers.social_pooling import LANE_WIDTH_M, ConvSocialPooling, social_tensor
@@ -55,9 +58,11 @@ class CSLSTMOptions:
     pretrain_epochs: int = 5  # paper's code: 5 MSE epochs, then 3 NLL epochs (max_epochs 8 in the config)
     sigma_floor_m: float = 0.01
     decoding: str = "cv_residual"  # absolute (the original) | displacement | cv_residual (granp.models.decoding)
+    inputs: str = "kinematics"  # positions (the original) | kinematics (see INPUTS)
 
     def __post_init__(self):
         check_types(self)
+        check_inputs(self.inputs)
         at_least(
             self,
             1,
@@ -71,6 +76,18 @@ class CSLSTMOptions:
         at_least(self, 0, "pretrain_epochs")
         positive(self, "lane_width_m", "sigma_floor_m")
         check_decoding(self.decoding)
+
+
+# History features an encoder reads (option `inputs`), the first n of the prepared history's
+# (lat, lon, speed, acceleration). From positions alone a short training barely sees what
+# constant velocity misses: a 0.5 m/s^2 acceleration moves the last history step 0.1 m, 0.003
+# of the z-scored longitudinal spread (about 30 m), while `kinematics` reads it directly.
+INPUTS = {"positions": 2, "kinematics": 4}
+
+
+def check_inputs(kind: str) -> None:
+    if kind not in INPUTS:
+        raise GranpError(f"option inputs: '{kind}' is not one of {', '.join(INPUTS)}")
 
 
 class GridLSTM(TrajectoryModel):
@@ -91,7 +108,12 @@ class GridLSTM(TrajectoryModel):
         self.build_decoder(o.dyn_embedding + self.social_dim)
 
     def build_encoder(self):
-        return TrackEncoder(2, self.options.input_embedding, self.options.encoder_size)
+        return TrackEncoder(INPUTS[self.options.inputs], self.options.input_embedding, self.options.encoder_size)
+
+    def history_inputs(self, hist: torch.Tensor) -> torch.Tensor:
+        """hist [..., T, 4] -> the z-scored features the encoder reads [..., T, 2 or 4]."""
+        n = INPUTS[self.options.inputs]
+        return (hist[..., :n] - self.hist_mean[:n]) / self.hist_std[:n]
 
     def build_decoder(self, context_dim: int) -> None:
         self.decoder = ManeuverDecoder(context_dim, self.options.decoder_size, self.fut_steps)
@@ -107,9 +129,8 @@ class GridLSTM(TrajectoryModel):
 
     def context(self, batch: dict) -> torch.Tensor:
         """The decoder's context vector [B, dyn + social]."""
-        pos_mean, pos_std = self.hist_mean[:2], self.hist_std[:2]
-        _, h = self.encoder((batch["hist"][..., :2] - pos_mean) / pos_std)
-        nbr = (batch["nbr_hist"][..., :2] - pos_mean) / pos_std
+        _, h = self.encoder(self.history_inputs(batch["hist"]))
+        nbr = self.history_inputs(batch["nbr_hist"])
         h_nbr = apply_valid(lambda x: self.encoder(x)[1], nbr, batch["nbr_mask"])  # [B, N, enc]
         rel = batch["nbr_hist"][:, :, -1, :2]  # relative to the target at t
         grid = social_tensor(h_nbr, rel, batch["nbr_mask"], self.options.lane_width_m)

@@ -29,7 +29,7 @@ import torch
 from torch import nn
 
 from granp.layers.social_pooling import LANE_WIDTH_M, LANES, LON_CELLS
-from granp.models.cslstm import GridLSTM
+from granp.models.cslstm import GridLSTM, check_inputs
 from granp.models.decoding import check_decoding
 from granp.options import at_least, check_types, positive, require
 
@@ -47,6 +47,7 @@ class NLSLSTMOptions:
     pretrain_epochs: int = 5
     sigma_floor_m: float = 0.01
     decoding: str = "cv_residual"  # absolute (the original) | displacement | cv_residual (granp.models.decoding)
+    inputs: str = "kinematics"  # positions (the original) | kinematics (granp.models.cslstm.INPUTS)
 
     def __post_init__(self):
         check_types(self)
@@ -58,6 +59,7 @@ class NLSLSTMOptions:
             self, "heads", self.attention_dim % self.heads == 0, f"a divisor of attention_dim ({self.attention_dim})"
         )
         check_decoding(self.decoding)
+        check_inputs(self.inputs)
 
 
 class NLSLSTM(GridLSTM):

@@ -32,8 +32,9 @@ own social context would need its neighbours, which the sample does not carry).
 Vehicles of the ego's grid outside the target's are missing. A sample without an ego
 centres that grid on the target. `fusion: false` is the code's `--use_fusion false`.
 
-Our choices: inputs z-scored (histories with the history statistics, the plan with the
-pooled future statistics); the plan's own temporal convolution (the code shares one);
+Our choices: histories read by option `inputs` as CS-LSTM's (granp.models.cslstm; the
+default `kinematics` adds speed and acceleration to the code's positions), z-scored with the
+history statistics, the plan with the pooled future statistics; the plan's own temporal convolution (the code shares one);
 outputs by option `decoding` (granp.models.decoding), CS-LSTM's losses and mixture.
 """
 
@@ -45,7 +46,7 @@ import torch
 from torch import nn
 
 from granp.layers.lstm_encoder import apply_valid
-from granp.models.cslstm import GridLSTM
+from granp.models.cslstm import INPUTS, GridLSTM, check_inputs
 from granp.models.decoding import check_decoding
 from granp.options import at_least, check_types, positive
 
@@ -63,6 +64,7 @@ class PiPOptions:
     pretrain_epochs: int = 5  # code: 5 MSE epochs, then 10 NLL epochs
     sigma_floor_m: float = 0.01
     decoding: str = "cv_residual"  # absolute (the original) | displacement | cv_residual (granp.models.decoding)
+    inputs: str = "kinematics"  # positions (the original) | kinematics (granp.models.cslstm.INPUTS)
 
     def __post_init__(self):
         check_types(self)
@@ -71,14 +73,15 @@ class PiPOptions:
         at_least(self, 0, "pretrain_epochs")
         positive(self, "sigma_floor_m")
         check_decoding(self.decoding)
+        check_inputs(self.inputs)
 
 
 class TemporalConvEncoder(nn.Module):
-    """x [..., T, 2] -> (outputs [..., T, hidden], final hidden state [..., hidden])."""
+    """x [..., T, in_dim] -> (outputs [..., T, hidden], final hidden state [..., hidden])."""
 
-    def __init__(self, emb: int, hidden: int):
+    def __init__(self, in_dim: int, emb: int, hidden: int):
         super().__init__()
-        self.conv = nn.Conv1d(2, emb, 3, padding=1)
+        self.conv = nn.Conv1d(in_dim, emb, 3, padding=1)
         self.act = nn.LeakyReLU(0.1)
         self.lstm = nn.LSTM(emb, hidden, batch_first=True)
         self.hidden = hidden
@@ -127,11 +130,11 @@ class PiP(GridLSTM):
         super().__init__(options, stats, protocol)
 
     def build_encoder(self):
-        return TemporalConvEncoder(self.options.input_embedding, self.options.encoder_size)
+        return TemporalConvEncoder(INPUTS[self.options.inputs], self.options.input_embedding, self.options.encoder_size)
 
     def build_social(self) -> None:
         o = self.options
-        self.plan_encoder = TemporalConvEncoder(o.input_embedding, o.encoder_size)
+        self.plan_encoder = TemporalConvEncoder(2, o.input_embedding, o.encoder_size)
         self.nbr_conv = _grid_stack(o.encoder_size, o.conv1_filters, o.conv2_filters)
         self.plan_conv = _grid_stack(o.encoder_size, o.conv1_filters, o.conv2_filters)
         self.merge_pool = nn.MaxPool2d(2, padding=(1, 0))
@@ -156,9 +159,8 @@ class PiP(GridLSTM):
         return grid.view(b, n_lon, n_lat, c).permute(0, 3, 1, 2)
 
     def context(self, batch: dict) -> torch.Tensor:
-        pos_mean, pos_std = self.hist_mean[:2], self.hist_std[:2]
-        _, h = self.encoder((batch["hist"][..., :2] - pos_mean) / pos_std)
-        nbr = (batch["nbr_hist"][..., :2] - pos_mean) / pos_std
+        _, h = self.encoder(self.history_inputs(batch["hist"]))
+        nbr = self.history_inputs(batch["nbr_hist"])
         h_nbr = apply_valid(lambda x: self.encoder(x)[1], nbr, batch["nbr_mask"])  # [B, N, enc]
         nbr_grid = self._grid(h_nbr, batch["nbr_cell"], batch["nbr_mask"])
         d = self.decoding

@@ -23,7 +23,7 @@ from torch import nn
 
 from granp.distributions import BivariateGaussian
 from granp.layers.social_pooling import LANE_WIDTH_M, LANES, LON_CELLS
-from granp.models.cslstm import GridLSTM
+from granp.models.cslstm import GridLSTM, check_inputs
 from granp.models.decoding import check_decoding
 from granp.options import at_least, check_types, positive
 
@@ -39,6 +39,7 @@ class SLSTMOptions:
     pretrain_epochs: int = 5
     sigma_floor_m: float = 0.01
     decoding: str = "cv_residual"  # absolute (the original) | displacement | cv_residual (granp.models.decoding)
+    inputs: str = "kinematics"  # positions (the original) | kinematics (granp.models.cslstm.INPUTS)
 
     def __post_init__(self):
         check_types(self)
@@ -46,6 +47,7 @@ class SLSTMOptions:
         at_least(self, 0, "pretrain_epochs")
         positive(self, "lane_width_m", "sigma_floor_m")
         check_decoding(self.decoding)
+        check_inputs(self.inputs)
 
 
 class UnimodalDecoder(nn.Module):
