@@ -106,9 +106,9 @@ def test_ddp_on_two_cpu_processes_logs_the_metrics_of_the_whole_validation_split
     assert proc.stdout.count("best checkpoint") == 1
 
 
-# Opt-in: on the shared 2-core machine the resumed DDP run takes 150 s (three times an uninterrupted epoch, cause
-# not found), more than the suite's time budget allows. GRANP_SLOW_TESTS=1 runs it (passed: 320 s under load).
-@pytest.mark.skipif(not os.environ.get("GRANP_SLOW_TESTS"), reason="slow (DDP resume, ~3-5 min); GRANP_SLOW_TESTS=1")
+# Opt-in: two more DDP runs (to a checkpoint, then resumed) take about 1 min on the quiet 2-core machine but 5 min
+# under load (passed both ways), too much for the suite's time budget. GRANP_SLOW_TESTS=1 runs it.
+@pytest.mark.skipif(not os.environ.get("GRANP_SLOW_TESTS"), reason="slow (two DDP runs); GRANP_SLOW_TESTS=1")
 def test_ddp_interrupted_by_ctrl_c_resumes_to_the_uninterrupted_weights(tiny_prepared, ddp_run, tmp_path):
     import signal
     import time
