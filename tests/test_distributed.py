@@ -107,7 +107,7 @@ def test_ddp_on_two_cpu_processes_logs_the_metrics_of_the_whole_validation_split
 
 
 # Opt-in: two more DDP runs (to a checkpoint, then resumed) take about 1 min on the quiet 2-core machine but 5 min
-# under load (passed both ways), too much for the suite's time budget. GRANP_SLOW_TESTS=1 runs it.
+# under load (the test passed there), too much for the suite's time budget. GRANP_SLOW_TESTS=1 runs it.
 @pytest.mark.skipif(not os.environ.get("GRANP_SLOW_TESTS"), reason="slow (two DDP runs); GRANP_SLOW_TESTS=1")
 def test_ddp_interrupted_by_ctrl_c_resumes_to_the_uninterrupted_weights(tiny_prepared, ddp_run, tmp_path):
     import signal
