@@ -8,12 +8,13 @@ gradients) and through onnxruntime (CPU provider), both with --threads intra-op 
 Batches: the first test batch of each size from PREPARED (whole scenes with scene
 context, so a batch may hold a few targets fewer), or without --data random batches of
 the file's input shapes (scene context: scenes of 5 targets with 32 windows each).
-Prints per batch size the median time of --repeats calls and target samples per second.
-GRANP's eager forward runs its GAT on groups of targets by neighbour count, each padded to its
-own largest (a data-dependent saving a traced graph cannot make). So "onnx" is what a deployment
-runs, granp.export.OnnxPredictor: the same grouping on the caller's side, one onnxruntime call
-per group (the file's neighbour dimension is free; with --threads above 1 the groups run side by
-side, one thread each); "onnx 1-call" is one call on the whole padded
+Prints per batch size the median time of --repeats calls (PyTorch and onnxruntime timed in turn
+within each repeat) and target samples per second. GRANP's eager forward runs its GAT on groups
+of targets by neighbour count, each padded to its own largest (a data-dependent saving a traced
+graph cannot make). So "onnx" is what a deployment runs, granp.export.OnnxPredictor: groups on
+the caller's side (by neighbour count, or whole scenes where its cost estimate says cheaper), one
+onnxruntime call per group on its own denormal-flushing threads (with --threads above 1 the groups
+run side by side, one thread each); "onnx 1-call" is one plain session call on the whole padded
 batch and "torch padded" PyTorch on that same padded computation.
 """
 
