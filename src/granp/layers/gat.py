@@ -38,15 +38,17 @@ class GATLayer(nn.Module):
         u_dst = torch.einsum("kdf,kd->fk", self.weight, self.a_dst)  # a_dst^T W^k as a projection of h
         u_src = torch.einsum("kdf,kd->fk", self.weight, self.a_src)
         hq, bq = (h[:, :1], bias[:, :1]) if first_only else (h, bias)
-        e = (hq @ u_dst).transpose(1, 2)[..., :, None] + (h @ u_src).transpose(1, 2)[..., None, :]  # [G, K, V', V]
-        logits = F.leaky_relu(e, self.negative_slope) + bq[:, None]
+        # Laid out [G, V (source j), K, V' (receiver i)]: the softmax runs over dim 1, not the last (a few
+        # nodes wide, where PyTorch's CPU softmax costs about three times as much), and mixing is one bmm.
+        e = (h @ u_src)[..., None] + (hq @ u_dst).transpose(1, 2)[:, None]
+        logits = F.leaky_relu(e, self.negative_slope) + bq.transpose(1, 2)[:, :, None]
         # A node with no edge at all (absent at this step) receives no message.
-        alpha = torch.softmax(logits, dim=-1) * (bq > NO_EDGE).any(-1, keepdim=True)[:, None]
-        g, k, v, n = alpha.shape
-        mixed = (alpha.reshape(g, k * v, n) @ h).view(g, k, v, self.in_dim)  # one bmm, h not copied per head
+        alpha = torch.softmax(logits, dim=1) * (bq > NO_EDGE).any(-1)[:, None, None]
+        g, n, k, v = alpha.shape
+        mixed = h.transpose(1, 2) @ alpha.view(g, n, k * v)  # [G, in, K * V']: h not copied per head
         w = self.weight.permute(0, 2, 1).reshape(k * self.in_dim, self.out_dim) / k
-        out = mixed.transpose(1, 2).reshape(g * v, k * self.in_dim) @ w
-        return out.view(g, v, self.out_dim), alpha
+        out = mixed.view(g, self.in_dim, k, v).permute(0, 3, 2, 1).reshape(g * v, k * self.in_dim) @ w
+        return out.view(g, v, self.out_dim), alpha.permute(0, 2, 3, 1)
 
 
 NO_EDGE = -1e9  # the logit bias of a missing edge: exp underflows to exactly 0 beside any real edge

@@ -34,16 +34,16 @@ TIME_CENTRES = 4
 
 def offset_features(d: torch.Tensor, same: torch.Tensor, range_m: float, window_s: float) -> torch.Tensor:
     """d [..., 3] (d_lon m, d_lat m, d_t s <= 0), same [...] -> features [..., F]."""
-    lon_c = torch.linspace(-range_m, range_m, LON_CENTRES, device=d.device)
-    lat_c = torch.tensor(LAT_CENTRES_M, device=d.device)
-    t_c = torch.linspace(-window_s, 0.0, TIME_CENTRES, device=d.device)
     lon_w, t_w = 2 * range_m / (LON_CENTRES - 1), window_s / (TIME_CENTRES - 1)
-    return torch.cat([
-        torch.exp(-0.5 * ((d[..., :1] - lon_c) / lon_w) ** 2),
-        torch.exp(-0.5 * ((d[..., 1:2] - lat_c) / LAT_WIDTH_M) ** 2),
-        torch.exp(-0.5 * ((d[..., 2:3] - t_c) / t_w) ** 2),
-        same[..., None].to(d.dtype),
-    ], -1)  # fmt: skip
+    centres = (torch.linspace(-range_m, range_m, LON_CENTRES), torch.tensor(LAT_CENTRES_M),
+               torch.linspace(-window_s, 0.0, TIME_CENTRES))  # fmt: skip
+    widths = (lon_w, LAT_WIDTH_M, t_w)
+    # exp(-0.5 ((x - c) / w)^2) of every RBF at once: x * s - c * s (s = sqrt(0.5) / w) for all RBFs is one
+    # product of d with a [3, RBFs] matrix (each column one coordinate's s), then squared and exp'd in place.
+    select = torch.block_diag(*[torch.full((1, len(c)), math.sqrt(0.5) / w) for c, w in zip(centres, widths)]).to(d)
+    shift = -torch.cat([c * (math.sqrt(0.5) / w) for c, w in zip(centres, widths)]).to(d)
+    rbf = torch.addmm(shift, d.reshape(-1, 3), select).square_().neg_().exp_().view(*d.shape[:-1], -1)
+    return torch.cat([rbf, same[..., None].to(d.dtype)], -1)
 
 
 N_OFFSET_FEATURES = LON_CENTRES + len(LAT_CENTRES_M) + TIME_CENTRES + 1
@@ -65,12 +65,53 @@ class WindowEncoder(nn.Module):
         return self.net(x)
 
 
+class SceneWindows:
+    """The encoded windows of S scenes [S, M, hidden] as each target of `scene` [B] reads them.
+
+    With each target's `slot` among its scene's targets (batches from granp.datasets.scenes carry it),
+    a product runs once per scene over all its targets ([S, slots x R, ...]) and no target copies its
+    scene's windows. Without it (a traced graph, granp export: the slot count is data-dependent) each
+    target gathers its scene's windows: the same products, with more memory moved.
+    """
+
+    def __init__(self, per_scene: torch.Tensor, scene: torch.Tensor, slot: torch.Tensor | None):
+        self.per_scene, self.scene, self.slot = per_scene, scene, slot
+        if slot is None:
+            self.gathered = per_scene[scene]  # [B, M, hidden]
+        else:
+            self.slots = int(slot.max()) + 1 if len(slot) else 1
+
+    def _by_scene(self, x: torch.Tensor, windows: torch.Tensor) -> torch.Tensor:
+        """x [B, R, d]: each scene's targets' rows side by side, times `windows` [S, d, n] -> [B, R, n]."""
+        s, rows = len(self.per_scene), x.shape[1]
+        grid = x.new_zeros(s, self.slots, *x.shape[1:])
+        grid[self.scene, self.slot] = x
+        out = grid.view(s, self.slots * rows, -1) @ windows
+        return out.view(s, self.slots, rows, -1)[self.scene, self.slot]
+
+    def scores(self, x: torch.Tensor) -> torch.Tensor:
+        """x [B, R, hidden] -> x . e_m for each window m of the target's scene: [B, R, M]."""
+        if self.slot is None:
+            return x @ self.gathered.transpose(1, 2)
+        return self._by_scene(x, self.per_scene.transpose(1, 2))
+
+    def mix(self, a: torch.Tensor) -> torch.Tensor:
+        """a [B, R, M] -> sum_m a_m e_m over the target's scene's windows: [B, R, hidden]."""
+        if self.slot is None:
+            return a @ self.gathered
+        return self._by_scene(a, self.per_scene)
+
+
 class SceneAttention(nn.Module):
     """Targets [B, hidden] attend over their scene's windows, placed by offset features [B, M, F].
 
-    Keys and values are projected once per real window and gathered per target. A null slot
-    (logit 0, value 0) lets a target take nothing from its context, and keeps the
-    attention defined for a scene without windows.
+    A null slot (logit 0, value 0) lets a target take nothing from its context, and keeps
+    the attention defined for a scene without windows.
+
+    For speed no key or value is formed per (target, window): q . (W_k e + b_k) is
+    (W_k^T q) . e + q . b_k, and sum_m a_m (W_v e_m + b_v) is W_v (sum_m a_m e_m) + b_v sum_m a_m,
+    so the attention reads each window's encoding e (hidden wide) as it is (SceneWindows), where
+    keys and values gathered per target moved eight times the data.
     """
 
     def __init__(self, hidden: int, heads: int):
@@ -82,21 +123,24 @@ class SceneAttention(nn.Module):
         self.out = nn.Linear(hidden, hidden)
 
     def forward(self, h: torch.Tensor, e: torch.Tensor, windows: torch.Tensor, scene: torch.Tensor, feats: torch.Tensor,
-                valid: torch.Tensor) -> torch.Tensor:  # fmt: skip
-        """e [n, hidden] the real windows (packed) of windows [S, M]; valid [B, M] the pairs a target may use."""
-        b, m, hd = len(h), windows.shape[1], self.heads
-        q = self.q(h).view(b, hd, 1, self.dh)
-        kv = e.new_zeros(*windows.shape, 2 * hd * self.dh)
-        kv[windows.nonzero(as_tuple=True)] = self.kv(e)  # by (scene, slot): exports to a row scatter, not one per value
-        k, v = kv[scene].view(b, m, 2, hd, self.dh).permute(2, 0, 3, 1, 4)  # 2 x [B, H, M, dh]
-        logits = (q @ k.transpose(-1, -2)).squeeze(2) / math.sqrt(self.dh)  # [B, H, M]
+                valid: torch.Tensor, slot: torch.Tensor | None = None) -> torch.Tensor:  # fmt: skip
+        """e [n, hidden] the real windows (packed) of windows [S, M]; valid [B, M] the pairs a target may use;
+        slot [B] each target's position among its scene's targets, or None (see SceneWindows)."""
+        b, hd, dh, hidden = len(h), self.heads, self.dh, e.shape[-1]
+        per_scene = e.new_zeros(*windows.shape, hidden)
+        per_scene[windows.nonzero(as_tuple=True)] = e  # by (scene, slot): exports to a row scatter
+        read = SceneWindows(per_scene, scene, slot)
+        (wk, wv), (bk, bv) = self.kv.weight.view(2, hd, dh, hidden), self.kv.bias.view(2, hd, dh)
+        q = self.q(h).view(b, hd, dh)
+        qk = torch.einsum("bkd,kdf->bkf", q, wk)  # W_k^T q per head: [B, H, hidden]
+        logits = (read.scores(qk) + (q * bk).sum(-1, keepdim=True)) / math.sqrt(dh)  # [B, H, M]
         w = self.q_offset(h).view(b, hd, -1)
         logits = logits + w @ feats.transpose(1, 2)
         logits = logits.masked_fill(~valid[:, None, :], float("-inf"))
         logits = torch.cat([logits, logits.new_zeros(b, hd, 1)], -1)  # the null slot
         a = torch.softmax(logits, -1)[..., :-1]
-        out = (a[:, :, None] @ v).reshape(b, -1)
-        out = out + self.v_offset((a @ feats).reshape(b, -1))
+        out = torch.einsum("bkf,kdf->bkd", read.mix(a), wv) + bv * a.sum(-1, keepdim=True)
+        out = out.reshape(b, -1) + self.v_offset((a @ feats).reshape(b, -1))
         return self.out(out)
 
 
