@@ -312,3 +312,43 @@ def test_residuals_to_latent_keeps_window_errors_out_of_the_deterministic_path(t
         assert (rep.prior.mean - rep_moved.prior.mean).abs().max() > 1e-4
     with pytest.raises(Exception, match="residuals_to"):
         _tiny_model(data, context="scene", residuals_to="deterministic")
+
+
+@pytest.mark.parametrize("context", ["scene", "similar"])
+def test_attention_by_scene_equals_attention_per_target(tiny_prepared, context):
+    """With scene_slot the attention's products run once per scene; without (a traced batch) per target."""
+    data = PreparedData(tiny_prepared)
+    model = _tiny_model(data, context=context).eval()
+    torch.nn.init.normal_(model.decoder.net[-1].weight, std=0.3)  # an untrained decoder ignores r*
+    batch = next(iter(model.make_loader(data.split("test"), 256, training=False)))
+    assert int(torch.bincount(batch["scene"]).max()) > (1 if context == "scene" else 0)
+    per_target = {k: v for k, v in batch.items() if k != "scene_slot"}
+    with torch.no_grad():
+        h, rep = model.embed(batch), model.encode_scene(batch)
+        r, r_gathered = model.scene_r(batch, h, rep), model.scene_r(per_target, h, rep)
+        assert r.abs().max() > 1e-3
+        torch.testing.assert_close(r, r_gathered, atol=1e-5, rtol=1e-5)
+        torch.testing.assert_close(model.predict(batch).mean, model.predict(per_target).mean, atol=1e-4, rtol=1e-5)
+
+
+def test_spread_from_h_z_keeps_r_out_of_the_spread(tiny_prepared):
+    from granp.errors import GranpError
+    from granp.models.decoder import GaussianDecoder
+
+    data = PreparedData(tiny_prepared)
+    model = _tiny_model(data, context="scene", spread_from="h_z").eval()
+    for net in (model.decoder.net, model.decoder.spread_net):
+        torch.nn.init.normal_(net[-1].weight, std=0.3)
+    batch = next(iter(model.make_loader(data.split("test"), 256, training=False)))
+    with torch.no_grad():
+        h, rep = model.embed(batch), model.encode_scene(batch)
+        r, z = model.scene_r(batch, h, rep), rep.prior.mean[batch["scene"]]
+        g, moved_r, moved_z = (model.decode_r(batch, h, r + dr, z + dz) for dr, dz in ((0, 0), (1.0, 0), (0, 1.0)))
+    assert (moved_r.mean - g.mean).abs().max() > 1e-3  # r* moves the mean ...
+    torch.testing.assert_close(moved_r.sigma, g.sigma)  # ... but not the spread
+    torch.testing.assert_close(moved_r.rho, g.rho)
+    assert (moved_z.sigma / g.sigma - 1).abs().max() > 1e-3  # z does
+    # The default reads [r*, H, z] for both, with the old parameters (old checkpoints load as they were).
+    assert set(GaussianDecoder(16).state_dict()) == {f"net.{i}.{p}" for i in (0, 2, 4) for p in ("weight", "bias")}
+    with pytest.raises(GranpError, match="spread_from"):
+        GranpOptions(spread_from="r")

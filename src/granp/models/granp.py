@@ -23,7 +23,7 @@ from granp.distributions import BivariateGaussian
 from granp.errors import GranpError
 from granp.losses.elbo import elbo_loss
 from granp.models.base import TrajectoryModel
-from granp.models.decoder import GaussianDecoder
+from granp.models.decoder import SPREAD_FROM, GaussianDecoder
 from granp.models.decoding import Decoding, check_decoding
 from granp.models.deterministic_path import DeterministicPath
 from granp.models.embedding import RecurrentGraphEmbedding
@@ -81,6 +81,9 @@ class GranpOptions:
     # "latent" (the deterministic path then sees where the windows' vehicles were and went before k, not
     # their errors, so how predictable traffic is now reaches the decoder through z alone)
     residuals_to: str = "both"
+    # which inputs the decoder's spread reads: "all" ([r*, H, z], as its mean), or "h_z" (H and z: what the
+    # context says about how unpredictable traffic is now reaches the spread through z alone)
+    spread_from: str = "all"
 
     def __post_init__(self):
         check_types(self)
@@ -90,6 +93,7 @@ class GranpOptions:
         require(self, "kl_weight", self.kl_weight >= 0, "0 or positive")
         require(self, "heads", self.hidden % self.heads == 0, f"a divisor of hidden ({self.hidden})")
         check_decoding(self.decoding)
+        require(self, "spread_from", self.spread_from in SPREAD_FROM, f"one of {', '.join(SPREAD_FROM)}")
 
     @staticmethod
     def upgrade(values: dict) -> dict:
@@ -137,7 +141,7 @@ class GRANP(TrajectoryModel):
                 self.latent_window_encoder = WindowEncoder(hist_steps, fut_steps, hidden)
             self.scene_attention = SceneAttention(hidden, heads)
             self.scene_latent = SceneLatent(hidden, o.z_sigma_min)
-        self.decoder = GaussianDecoder(hidden, o.sigma_floor)
+        self.decoder = GaussianDecoder(hidden, o.sigma_floor, spread_from=o.spread_from)
         # Set by set_ablation for `granp evaluate --ablate`: which part is replaced, and by what.
         self.ablation: str | None = None
         self.ablation_value: torch.Tensor | None = None
@@ -282,15 +286,17 @@ class GRANP(TrajectoryModel):
         return SceneRepresentation(e, valid, batch["ctx_point"], batch["ctx_vehicle"], prior, e_latent)
 
     def scene_r(self, batch: dict, h: torch.Tensor, rep: SceneRepresentation) -> torch.Tensor:
-        """r* [B, T, hidden]: each target attends over its scene's windows, placed relative to it."""
+        """r* [B, 1, hidden] (the same at every future step): each target attends over its scene's windows,
+        placed relative to it."""
         o, scene = self.options, batch["scene"]
         d = rep.point[scene] - batch["point"][:, None]  # [B, M, 3]: d_lon, d_lat (m), d_k (steps)
         d = torch.cat([d[..., :2], d[..., 2:] * self.dt], -1)
         same = rep.vehicle[scene] == batch["vehicle"][:, None]
         valid = rep.valid[scene] & (d[..., 0].abs() <= o.scene_range_m)
         feats = offset_features(d, same, o.scene_range_m, o.scene_window_s)
-        r = self.scene_attention(h.mean(1), rep.e, rep.valid, scene, feats, valid)
-        return r[:, None].expand(-1, self.fut_steps, -1)
+        # .get: a traced batch (granp export) has no scene_slot, and the attention then gathers per target
+        r = self.scene_attention(h.mean(1), rep.e, rep.valid, scene, feats, valid, batch.get("scene_slot"))
+        return r[:, None]
 
     def scene_training_forward(self, batch: dict):
         """Prediction with z ~ q(z | C u T) per scene, the posterior and the prior, for the ELBO."""
