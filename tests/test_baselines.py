@@ -139,21 +139,25 @@ def test_mse_pretraining_then_nll(name, data):
     torch.testing.assert_close(later["loss"].detach(), later["nll_nats"] + later["maneuver_ce"])
 
 
-@pytest.mark.parametrize("name", ["slstm", "cslstm", "nlslstm", "pip"])
+@pytest.mark.parametrize("name", ["slstm", "cslstm", "nlslstm", "pip", "sgan"])
 def test_inputs_option_chooses_what_the_encoder_reads(name, data):
-    """`kinematics` reads the history's speed and acceleration; `positions` (the original) does not."""
+    """`kinematics` reads the history's speed and acceleration; the original's inputs do not."""
     split = data.split("test")
     batch = (EgoSet(split) if name == "pip" else split)[np.arange(8)]
     with_kin = {**batch, "hist": batch["hist"].clone(), "nbr_hist": batch["nbr_hist"].clone()}
     with_kin["hist"][..., 2:] += 3.0
     with_kin["nbr_hist"][..., 2:] += 3.0
-    for inputs, n_in in (("positions", 2), ("kinematics", 4)):
+    original = "displacements" if name == "sgan" else "positions"
+    for inputs, n_in in ((original, 2), ("kinematics", 4)):
         torch.manual_seed(0)
         model = _model(name, data, inputs=inputs).eval()
-        assert model.history_inputs(batch["hist"]).shape == (8, 16, n_in)
+        if name == "sgan":
+            assert model.encoder_inputs(batch["hist"]).shape == (8, 15, n_in)
+        else:
+            assert model.history_inputs(batch["hist"]).shape == (8, 16, n_in)
         moved = (model.predict(with_kin).mean - model.predict(batch).mean).abs().max().item()
         assert (moved > 1e-4) == (inputs == "kinematics"), (inputs, moved)
-    with pytest.raises(GranpError, match="option inputs: 'speed' is not one of positions, kinematics"):
+    with pytest.raises(GranpError, match=f"option inputs: 'speed' is not one of {original}, kinematics"):
         model_class(name).Options(inputs="speed")
 
 

@@ -37,7 +37,10 @@ coverage in the main table are those of this fitted Gaussian. `evaluation_extras
 adds the usual GAN figures (min-of-K errors) from the same draws and the inference
 time of K draws beside one.
 
-Our choices: displacements are z-scored with the training split's displacement
+Our choices: the encoder reads by option `inputs` the original's `displacements` or, the
+default, `kinematics` (each step also carries the z-scored speed and acceleration, as
+GRANP's and the CS-LSTM family's encoders; the decoder still feeds back displacements
+alone); displacements are z-scored with the training split's displacement
 statistics (computed in `setup_training`, stored as buffers); relative positions for
 pooling are divided by the half-length and half-width of the prepared grid; the
 decoder's outputs become positions by option `decoding` (granp.models.decoding:
@@ -65,6 +68,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from granp.distributions import BivariateGaussian
+from granp.errors import GranpError
 from granp.layers.lstm_encoder import TrackEncoder, apply_valid
 from granp.models.base import TrajectoryModel
 from granp.models.decoding import Decoding, check_decoding
@@ -89,6 +93,7 @@ class SGANOptions:
     sample_seed: int = 0
     var_floor_m2: float = 1e-4
     decoding: str = "cv_residual"  # displacement (the original) | absolute | cv_residual (granp.models.decoding)
+    inputs: str = "kinematics"  # displacements (the original) | kinematics (also speed and acceleration)
 
     def __post_init__(self):
         check_types(self)
@@ -104,6 +109,8 @@ class SGANOptions:
             f"smaller than decoder_hidden ({self.decoder_hidden})",
         )
         check_decoding(self.decoding)
+        if self.inputs not in ("displacements", "kinematics"):
+            raise GranpError(f"option inputs: '{self.inputs}' is not one of displacements, kinematics")
 
 
 def _mlp(dims: list[int], last_act: bool = True) -> nn.Sequential:
@@ -150,8 +157,9 @@ class SGAN(TrajectoryModel):
             "rel_scale", torch.tensor([protocol.half_width_m, protocol.half_length_m]), persistent=False
         )
         self.decoding = Decoding(o.decoding, stats, protocol)
+        self.register_history_stats(stats)
         # generator
-        self.encoder = TrackEncoder(2, o.embedding, o.encoder_hidden, nn.Identity())
+        self.encoder = TrackEncoder(4 if o.inputs == "kinematics" else 2, o.embedding, o.encoder_hidden, nn.Identity())
         self.pool_emb = nn.Linear(2, o.embedding)
         self.pool_mlp = _mlp([o.embedding + o.encoder_hidden, o.pool_hidden, o.bottleneck_dim])
         self.context_mlp = _mlp([o.encoder_hidden + o.bottleneck_dim, o.mlp_dim, o.decoder_hidden - o.noise_dim])
@@ -228,12 +236,20 @@ class SGAN(TrajectoryModel):
         track = torch.cat([batch["hist"][..., :2], fut], 1)
         return self._norm_disp(track[:, 1:] - track[:, :-1])
 
+    def encoder_inputs(self, hist: torch.Tensor) -> torch.Tensor:
+        """hist [..., T, 4] -> [..., T - 1, 2 or 4]: z-scored displacements, with `kinematics` also the
+        z-scored speed and acceleration at the displacement's end."""
+        x = self._norm_disp(hist[..., 1:, :2] - hist[..., :-1, :2])
+        if self.options.inputs == "kinematics":
+            x = torch.cat([x, (hist[..., 1:, 2:] - self.hist_mean[2:]) / self.hist_std[2:]], -1)
+        return x
+
     def encode(self, batch: dict) -> torch.Tensor:
         """The decoder's context (without noise) [B, decoder_hidden - noise_dim]."""
         hist, nbr = batch["hist"][..., :2], batch["nbr_hist"][..., :2]
-        _, h = self.encoder(self._norm_disp(hist[:, 1:] - hist[:, :-1]))
-        nbr_disp = self._norm_disp(nbr[:, :, 1:] - nbr[:, :, :-1])
-        h_nbr = apply_valid(lambda x: self.encoder(x)[1], nbr_disp, batch["nbr_mask"])  # [B, N, H]
+        _, h = self.encoder(self.encoder_inputs(batch["hist"]))
+        nbr_in = self.encoder_inputs(batch["nbr_hist"])
+        h_nbr = apply_valid(lambda x: self.encoder(x)[1], nbr_in, batch["nbr_mask"])  # [B, N, H]
         rel = torch.cat([torch.zeros_like(nbr[:, :1, -1]), nbr[:, :, -1] - hist[:, None, -1]], 1) / self.rel_scale
         h_all = torch.cat([h[:, None], h_nbr], 1)
         valid = torch.cat([torch.ones_like(batch["nbr_mask"][:, :1]), batch["nbr_mask"]], 1)
