@@ -85,9 +85,9 @@ class CSLSTMOptions:
 INPUTS = {"positions": 2, "kinematics": 4}
 
 
-def check_inputs(kind: str) -> None:
-    if kind not in INPUTS:
-        raise GranpError(f"option inputs: '{kind}' is not one of {', '.join(INPUTS)}")
+def check_inputs(kind: str, allowed=INPUTS) -> None:
+    if kind not in allowed:
+        raise GranpError(f"option inputs: '{kind}' is not one of {', '.join(allowed)}")
 
 
 class GridLSTM(TrajectoryModel):

@@ -18,7 +18,6 @@ from torch import nn
 from torch.nn import functional as F
 
 from granp.distributions import BivariateGaussian
-from granp.errors import GranpError
 
 SPREAD_FROM = ("all", "h_z")
 
@@ -48,8 +47,6 @@ def _run(net: nn.Sequential, parts: list[torch.Tensor]) -> torch.Tensor:
 class GaussianDecoder(nn.Module):
     def __init__(self, hidden: int, sigma_floor: float = 0.01, rho_max: float = 0.95, spread_from: str = "all"):
         super().__init__()
-        if spread_from not in SPREAD_FROM:
-            raise GranpError(f"option spread_from: '{spread_from}' is not one of {', '.join(SPREAD_FROM)}")
         self.net = _mlp(3 * hidden, hidden, 5 if spread_from == "all" else 2)
         self.spread_net = _mlp(2 * hidden, hidden, 3) if spread_from == "h_z" else None
         self.sigma_floor, self.rho_max = sigma_floor, rho_max

@@ -68,9 +68,9 @@ import torch.nn.functional as F
 from torch import nn
 
 from granp.distributions import BivariateGaussian
-from granp.errors import GranpError
 from granp.layers.lstm_encoder import TrackEncoder, apply_valid
 from granp.models.base import TrajectoryModel
+from granp.models.cslstm import check_inputs
 from granp.models.decoding import Decoding, check_decoding
 from granp.options import at_least, check_types, positive, require
 
@@ -109,8 +109,7 @@ class SGANOptions:
             f"smaller than decoder_hidden ({self.decoder_hidden})",
         )
         check_decoding(self.decoding)
-        if self.inputs not in ("displacements", "kinematics"):
-            raise GranpError(f"option inputs: '{self.inputs}' is not one of displacements, kinematics")
+        check_inputs(self.inputs, ("displacements", "kinematics"))
 
 
 def _mlp(dims: list[int], last_act: bool = True) -> nn.Sequential:
