@@ -11,21 +11,27 @@ import torch
 from granp.atomic import atomic_path
 from granp.datasets.prepared import PreparedData, check_protocol
 from granp.datasets.protocol import Protocol
+from granp.datasets.scenes import scene_keys
+from granp.distributions import BivariateGaussian
 from granp.errors import GranpError
 from granp.metrics.trajectory import HORIZONS_S, TrajectoryMetrics
 from granp.models.registry import build_model, model_class, model_options
+from granp.online_calibration import OnlineCalibration, OnlineEvidence
 from granp.progress import bar
 from granp.runs import load_checkpoint, resolve_device
 
 
 def evaluate(model: str, data: str | Path, split: str = "test", ckpt: str | Path | None = None,
              batch_size: int = 512, seed: int = 0, ablate: str | None = None, device: str | None = None,
-             progress: bool = False, ego_only: bool = False) -> dict:  # fmt: skip
+             progress: bool = False, ego_only: bool = False,
+             calibration: OnlineCalibration | None = None) -> dict:  # fmt: skip
     """Metrics of `model` on `split`; `ablate` (GRANP: deterministic, latent or context) knocks out one
     part of the neural process (see GRANP.set_ablation). `device`: where the model runs (auto: cuda
     if this machine has one, else cpu). A model that needs no training (constant velocity) takes no
     `ckpt`: it is fitted on `data`'s own training split here.
-    `ego_only`: only the samples that have an ego (granp.datasets.ego; PiP's comparable subset)."""
+    `ego_only`: only the samples that have an ego (granp.datasets.ego; PiP's comparable subset).
+    `calibration`: scale each prediction's covariance by the split's own earlier predictions whose truth
+    was observed by its time t (granp.online_calibration), in a second pass over the split's predictions."""
     cls = model_class(model)  # fails clearly on an unknown name
     prepared = PreparedData(data)
     ds = prepared.split(split)
@@ -64,7 +70,10 @@ def evaluate(model: str, data: str | Path, split: str = "test", ckpt: str | Path
     # Inference time, measured alike for every model: predict() alone, batches of `batch_size`, after one
     # untimed warm-up batch (first-call allocations), with the threads the caller set (recorded below).
     with torch.no_grad():
-        net.predict(move_data_to_device(next(iter(loader)), where))
+        warm = net.predict(move_data_to_device(next(iter(loader)), where))
+    if calibration is not None and not isinstance(warm, BivariateGaussian):
+        raise GranpError(f"--calibrate online: {model} predicts a {type(warm).__name__}, not one Gaussian per step")
+    online = OnlineEvidence(scene_keys(ds)) if calibration is not None else None
     torch.manual_seed(seed)
     elapsed = 0.0
     for batch in bar(loader, f"{model}, {split}", "batch", progress):
@@ -75,9 +84,17 @@ def evaluate(model: str, data: str | Path, split: str = "test", ckpt: str | Path
         if where.type == "cuda":
             torch.cuda.synchronize(where)  # the kernels have run when the clock stops
         elapsed += time.perf_counter() - t0
-        metrics.update(pred, batch["fut"], batch)
+        if online is None:
+            metrics.update(pred, batch["fut"], batch)
+        else:
+            online.add(pred, batch)
         if extras is not None:
             extras.update(batch)
+    if online is not None:
+        metrics.update(*online.calibrated(calibration))
+    extra["calibration"] = {"method": "none"} if calibration is None else {
+        "method": "online", **calibration.to_dict(),
+        "applies_to": "rmse_m (unchanged), nll_nats_m, coverage95 and their per-agent and by-manoeuvre figures"}  # fmt: skip
     if extras is not None:
         extra.update(extras.compute())
     # A model without a likelihood (S-GAN) has its figures computed, but tables show none (granp.table).

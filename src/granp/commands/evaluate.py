@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 
 from granp.cli_args import seed
+from granp.online_calibration import CALIBRATIONS, STATISTICS, OnlineCalibration
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -32,15 +33,36 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument("--ego-only", action="store_true", help="only the samples that have an ego (PiP's planning input; "
                    "the nearest grid neighbour whose recorded future is complete)")  # fmt: skip
+    g = p.add_argument_group("online spread calibration (granp.online_calibration)")
+    g.add_argument("--calibrate", default="none", choices=CALIBRATIONS,
+                   help="online: scale each prediction's covariance at time t by how wrong the split's earlier "
+                   "predictions of the same recording and direction were on the truths observed by t (default none)")  # fmt: skip
+    g.add_argument("--calibration-window-s", type=float, default=OnlineCalibration.window_s,
+                   help=f"seconds of observed truths used (default {OnlineCalibration.window_s:g})")  # fmt: skip
+    g.add_argument("--calibration-prior", type=float, default=OnlineCalibration.prior_weight,
+                   help="pseudo-observations at the model's own spread: little evidence, little change "
+                   f"(default {OnlineCalibration.prior_weight:g})")  # fmt: skip
+    g.add_argument("--calibration-statistic", default=OnlineCalibration.statistic, choices=STATISTICS,
+                   help="quantile: 95 %% of the observed truths inside the 95 %% ellipse; mean: the likelihood's "
+                   f"variance factor, mean d2 / 2 (default {OnlineCalibration.statistic})")  # fmt: skip
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+
+
+def calibration_of(args: argparse.Namespace) -> OnlineCalibration | None:
+    if args.calibrate == "none":
+        return None
+    return OnlineCalibration(args.calibration_window_s, args.calibration_prior, args.calibration_statistic)
 
 
 def run(args: argparse.Namespace) -> None:
     from granp.evaluate import evaluate, format_table, write_json
 
+    calibration = calibration_of(args)  # a bad option fails before the model is loaded
     result = evaluate(args.model, args.data, args.split, args.ckpt, seed=args.seed, ablate=args.ablate,
-                      device=args.device, progress=not args.quiet, ego_only=args.ego_only)  # fmt: skip
+                      device=args.device, progress=not args.quiet, ego_only=args.ego_only,
+                      calibration=calibration)  # fmt: skip
     ablated = (f", ablated: {args.ablate}" if args.ablate else "") + (", those with an ego" if args.ego_only else "")
+    ablated += ", online calibration" if calibration is not None else ""
     print(f"{args.model} on the {args.split} split ({result['n_samples']} samples{ablated}), per-sample averaging:")
     print(format_table([result]))
     if args.json:
