@@ -314,6 +314,33 @@ def test_residuals_to_latent_keeps_window_errors_out_of_the_deterministic_path(t
         _tiny_model(data, context="scene", residuals_to="deterministic")
 
 
+def test_deterministic_window_keeps_older_windows_out_of_r_only(tiny_prepared):
+    """deterministic_window_s 4: windows referenced more than 4 s before t reach z, not r*."""
+    from granp.errors import GranpError
+
+    data = PreparedData(tiny_prepared)
+    model = _tiny_model(data, context="scene", deterministic_window_s=4.0).eval()
+    batch = next(iter(model.make_loader(data.split("test"), 256, training=False)))
+    t = torch.zeros(len(batch["ctx_mask"])).index_put_((batch["scene"],), batch["point"][:, 2])
+    lag_s = (batch["ctx_point"][..., 2] - t[:, None]) * model.dt  # [S, M], the same for every target of a scene
+    old = batch["ctx_mask"] & (lag_s < -4.0 - 1e-3)
+    assert old.any() and (batch["ctx_mask"] & ~old).any()
+    moved = {
+        **batch,
+        "ctx_fut": batch["ctx_fut"] + 3.0 * old[..., None, None],
+        "ctx_hist": batch["ctx_hist"] + old[..., None, None],
+    }
+    with torch.no_grad():
+        h = model.embed(batch)
+        rep, rep_moved = model.encode_scene(batch), model.encode_scene(moved)
+        torch.testing.assert_close(model.scene_r(batch, h, rep), model.scene_r(moved, h, rep_moved))
+        assert (rep.prior.mean - rep_moved.prior.mean).abs().max() > 1e-4
+        recent = {**batch, "ctx_fut": batch["ctx_fut"] + 3.0 * (batch["ctx_mask"] & ~old)[..., None, None]}
+        assert (model.scene_r(batch, h, rep) - model.scene_r(recent, h, model.encode_scene(recent))).abs().max() > 1e-4
+    with pytest.raises(GranpError, match="deterministic_window_s"):
+        GranpOptions(deterministic_window_s=0.0)
+
+
 @pytest.mark.parametrize("context", ["scene", "similar"])
 def test_attention_by_scene_equals_attention_per_target(tiny_prepared, context):
     """With scene_slot the attention's products run once per scene; without (a traced batch) per target."""

@@ -84,6 +84,11 @@ class GranpOptions:
     # which inputs the decoder's spread reads: "all" ([r*, H, z], as its mean), or "h_z" (H and z: what the
     # context says about how unpredictable traffic is now reaches the spread through z alone)
     spread_from: str = "all"
+    # scene: the deterministic path reads only the windows whose reference step is at most this many seconds
+    # before t (None: all of scene_window_s); the latent path still pools them all, so how traffic here
+    # deviated from constant velocity over the whole window (the older windows' 5 s futures) reaches the
+    # decoder through z alone, while r* reads where the vehicles around the target are and what they just did
+    deterministic_window_s: float | None = None
 
     def __post_init__(self):
         check_types(self)
@@ -94,6 +99,8 @@ class GranpOptions:
         require(self, "heads", self.hidden % self.heads == 0, f"a divisor of hidden ({self.hidden})")
         check_decoding(self.decoding)
         require(self, "spread_from", self.spread_from in SPREAD_FROM, f"one of {', '.join(SPREAD_FROM)}")
+        w = self.deterministic_window_s
+        require(self, "deterministic_window_s", w is None or w > 0, "positive or null")
 
     @staticmethod
     def upgrade(values: dict) -> dict:
@@ -293,6 +300,8 @@ class GRANP(TrajectoryModel):
         d = torch.cat([d[..., :2], d[..., 2:] * self.dt], -1)
         same = rep.vehicle[scene] == batch["vehicle"][:, None]
         valid = rep.valid[scene] & (d[..., 0].abs() <= o.scene_range_m)
+        if o.deterministic_window_s is not None:
+            valid = valid & (d[..., 2] >= -o.deterministic_window_s - 1e-3)  # d_k is a multiple of dt: no rounding
         feats = offset_features(d, same, o.scene_range_m, o.scene_window_s)
         # .get: a traced batch (granp export) has no scene_slot, and the attention then gathers per target
         r = self.scene_attention(h.mean(1), rep.e, rep.valid, scene, feats, valid, batch.get("scene_slot"))
