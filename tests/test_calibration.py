@@ -151,3 +151,34 @@ def _d2(mean, cov, truth):
         torch.as_tensor(mean, dtype=torch.float64), torch.as_tensor(cov, dtype=torch.float64)
     )
     return g.mahalanobis2(torch.as_tensor(truth, dtype=torch.float64)).numpy()
+
+
+def test_api_calibrates_from_the_recordings_past(tiny_run):
+    from granp.api import Predictor
+    from granp.datasets.highd import read_recording
+
+    p = Predictor.load(tiny_run["out"] / "checkpoints" / "best.ckpt", device="cpu")
+    rec = read_recording(tiny_run["data"].parent / "highd", 1)
+    frame = 25 * 15 + 1  # 14 s in: 11 s of predictions with a full history before it
+    cal = OnlineCalibration(window_s=10.0, prior_weight=2.0)
+    plain = p.predict_recording(rec, frame)
+    online = p.predict_recording(rec, frame, calibration=cal)
+    assert plain.keys() == online.keys()
+    ratio = np.stack([online[v]["cov_xy"] / plain[v]["cov_xy"] for v in plain])
+    assert np.array_equal(
+        np.stack([online[v]["mean_xy"] for v in plain]), np.stack([plain[v]["mean_xy"] for v in plain])
+    )
+    np.testing.assert_allclose(ratio, np.broadcast_to(ratio[..., :1, :1], ratio.shape), rtol=1e-5)
+    assert np.abs(ratio - 1).max() > 0.01  # the past did change the spread
+    # Nothing after `frame` is read: a recording whose later states are moved gives the same factors.
+    moved = read_recording(tiny_run["data"].parent / "highd", 1)
+    later = moved.tracks["frame"] > frame
+    moved.tracks.loc[later, "x"] += 5.0
+    moved.tracks.loc[later, "y"] += 1.0
+    again = p.predict_recording(moved, frame, calibration=cal)
+    for v in plain:
+        np.testing.assert_allclose(again[v]["cov_xy"], online[v]["cov_xy"], rtol=1e-6)
+    # A prior that outweighs any evidence leaves the model's own spread.
+    firm = p.predict_recording(rec, frame, calibration=OnlineCalibration(window_s=10.0, prior_weight=1e12))
+    np.testing.assert_allclose(np.stack([firm[v]["cov_xy"] for v in plain]), np.stack([plain[v]["cov_xy"] for v in plain]),
+                               rtol=1e-5)  # fmt: skip

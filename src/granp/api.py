@@ -24,6 +24,7 @@ from granp.datasets.prepared import PreparedData, SampleSet
 from granp.datasets.protocol import Protocol
 from granp.datasets.samples import neighbours_in_grid, resample
 from granp.errors import GranpError
+from granp.online_calibration import OnlineCalibration
 
 
 class Predictor:
@@ -65,13 +66,21 @@ class Predictor:
         return {"mean": torch.cat(means), "cov": torch.cat(covs), "ids": torch.cat(ids)}
 
     def predict_recording(
-        self, recording: Recording | str | Path, frame: int, recording_id: int | None = None, vehicles=None
+        self,
+        recording: Recording | str | Path,
+        frame: int,
+        recording_id: int | None = None,
+        vehicles=None,
+        calibration: OnlineCalibration | None = None,
     ) -> dict[int, dict]:
         """Predict every vehicle (or those listed) that has a full 3 s history at `frame`.
 
         Returns {vehicle id: {"frames": [25] future frame numbers (fractional if the
         recording is not a multiple of 5 Hz), "mean_xy": [25, 2], "cov_xy": [25, 2, 2]}}
         in the recording's own coordinates: the vehicle centre (x, y) in metres, y down.
+        `calibration`: also predict every vehicle once a second over the calibration window
+        before `frame` and scale the covariances by how wrong those were on the states
+        observed by `frame` (granp.online_calibration; nothing after `frame` is read).
         """
         rec = recording if isinstance(recording, Recording) else read_recording(recording, recording_id or 1)
         proto = self.protocol
@@ -84,19 +93,9 @@ class Predictor:
             raise GranpError(
                 f"recording {rec.id}, frame {frame}: no vehicle with a full {(proto.hist_steps - 1) / proto.rate_hz:g} s history"
             )
-        ptr, nbr_row, nbr_cell = neighbours_in_grid(f, rows.astype(np.int32), proto)
-        samples = {
-            "row": rows.astype(np.int32),
-            "frame": np.full(len(rows), frame, np.int32),
-            "lat": np.zeros(len(rows), np.int8),
-            "lon": np.zeros(len(rows), np.int8),
-            "nbr_ptr": ptr,
-            "nbr_row": nbr_row,
-            "nbr_cell": nbr_cell,
-        }
-        # With scene context, the model builds each scene's context from the recording's past before `frame`.
-        ds = self.module.model.prediction_set(SampleSet(f, samples, proto, "recording", has_future=False))
-        mean, cov = self.predict(ds[np.arange(len(rows))])
+        mean, cov = self._predict_rows(f, rows, frame, rec.frame_rate)
+        if calibration is not None:
+            cov = self._calibrated(f, rows, frame, rec.frame_rate, cov, calibration)
         sign = np.where(f["direction"][rows] == 2, 1.0, -1.0)[:, None]
         steps = np.arange(1, proto.fut_steps + 1) * rec.frame_rate / proto.rate_hz
         out = {}
@@ -108,3 +107,41 @@ class Predictor:
             cov_xy = cov[i].numpy()[:, ::-1, ::-1].copy()
             out[int(f["vehicle"][r])] = {"frames": frame + steps, "mean_xy": mean_xy, "cov_xy": cov_xy}
         return out
+
+    def _predict_rows(self, f: dict, rows: np.ndarray, frame: int, fps: float) -> tuple[torch.Tensor, torch.Tensor]:
+        """Predictions of the resampled recording's `rows` (5 Hz steps k, k = 0 at `frame`)."""
+        proto = self.protocol
+        ptr, nbr_row, nbr_cell = neighbours_in_grid(f, rows.astype(np.int32), proto)
+        samples = {
+            "row": rows.astype(np.int32),
+            "frame": np.round(frame + f["k"][rows] * fps / proto.rate_hz).astype(np.int32),
+            "lat": np.zeros(len(rows), np.int8),
+            "lon": np.zeros(len(rows), np.int8),
+            "nbr_ptr": ptr,
+            "nbr_row": nbr_row,
+            "nbr_cell": nbr_cell,
+        }
+        # With scene context, the model builds each scene's context from the recording's past before its step.
+        ds = self.module.model.prediction_set(SampleSet(f, samples, proto, "recording", has_future=False))
+        return self.predict(ds[np.arange(len(rows))])
+
+    def _calibrated(self, f: dict, rows: np.ndarray, frame: int, fps: float, cov: torch.Tensor,
+                    calibration: OnlineCalibration) -> torch.Tensor:  # fmt: skip
+        """`cov` of the predictions at k = 0 scaled by the predictions made every second before, on the
+        truths observed by k = 0 (a step after it, or past a vehicle's track, counts as not observed)."""
+        proto = self.protocol
+        back = np.arange(1, int(np.ceil(calibration.window_s + proto.fut_steps / proto.rate_hz)) + 1) * proto.rate_hz
+        index = np.arange(len(f["k"]))
+        past = np.flatnonzero(np.isin(f["k"], -back) & (index - f["first_row"] >= proto.hist_steps - 1))
+        if not len(past):
+            return cov
+        mean_p, cov_p = self._predict_rows(f, past, frame, fps)
+        ahead = np.arange(1, proto.fut_steps + 1)
+        later = past[:, None] + ahead
+        seen = (later <= f["last_row"][past][:, None]) & (f["k"][past][:, None] + ahead <= 0)
+        later = np.minimum(later, f["last_row"][past][:, None])
+        truth = np.stack([f["lat"][later] - f["lat"][past][:, None], f["lon"][later] - f["lon"][past][:, None]], -1)
+        truth[~seen] = np.nan
+        keys = np.stack([f["recording"][past], f["direction"][past], f["k"][past]], -1)
+        query = np.stack([f["recording"][rows], f["direction"][rows], f["k"][rows]], -1)
+        return calibration.calibrate(mean_p, cov_p, truth, keys, query, cov).to(cov.dtype)
