@@ -71,7 +71,7 @@ def test_causal_and_never_own_future():
     # Evidence older than the window is gone: corrupting it changes nothing either.
     old = d2.copy()
     old[ends <= t - 50] = 1e4
-    assert np.array_equal(cal.scale_factors(old, keys)[at_t], base[at_t])
+    np.testing.assert_allclose(cal.scale_factors(old, keys)[at_t], base[at_t], rtol=1e-9)  # running sums round
     # ... while a truth observed inside the window does count.
     inside = d2.copy()
     inside[(ends <= t) & (ends > t - 50)] = 1e4
@@ -83,7 +83,7 @@ def test_recordings_and_directions_independent():
     b = scene(seed=2, scale=0.5, recording=1, direction=2)
     c = scene(seed=3, scale=1.0, recording=2, direction=1)
     mean, cov, truth, keys = (np.concatenate(x) for x in zip(a, b, c))
-    cal = OnlineCalibration(window_s=30.0, prior_weight=10.0)
+    cal = OnlineCalibration(window_s=30.0, prior_weight=10.0, upward_only=False)
     s2 = cal.scale_factors(_d2(mean, cov, truth), keys)
     alone = cal.scale_factors(_d2(*b[:3]), b[3])
     n = len(a[0])
@@ -110,7 +110,7 @@ def test_means_unchanged_and_covariance_scaled():
 def test_upward_only_never_narrows():
     mean, cov, truth, keys = scene(scale=0.5, seconds=20)
     d2 = _d2(mean, cov, truth)
-    assert OnlineCalibration(prior_weight=5.0).scale_factors(d2, keys)[keys[:, 2] > 50].max() < 0.5
+    assert OnlineCalibration(prior_weight=5.0, upward_only=False).scale_factors(d2, keys)[keys[:, 2] > 50].max() < 0.5
     assert OnlineCalibration(prior_weight=5.0, upward_only=True).scale_factors(d2, keys).min() == 1.0
 
 
@@ -131,11 +131,17 @@ def test_cli_writes_calibration(tiny_prepared, tmp_path, capsys):
     base = ["evaluate", "--model", "cv", "--data", str(tiny_prepared), "--quiet", "--json"]
     assert main([*base, str(plain)]) == 0
     assert main([*base, str(online), "--calibrate", "online", "--calibration-window-s", "20",
-                 "--calibration-prior", "3"]) == 0  # fmt: skip
+                 "--calibration-prior", "3", "--calibration-statistic", "quantile", "--no-calibration-upward-only"]) == 0  # fmt: skip
     a, b = json.loads(plain.read_text()), json.loads(online.read_text())
     assert a["calibration"] == {"method": "none"}
     cal = b["calibration"]
-    assert (cal["method"], cal["window_s"], cal["prior_weight"], cal["statistic"]) == ("online", 20.0, 3.0, "quantile")
+    assert (cal["method"], cal["window_s"], cal["prior_weight"], cal["statistic"], cal["upward_only"]) == (
+        "online",
+        20.0,
+        3.0,
+        "quantile",
+        False,
+    )
     assert b["rmse_m"] == a["rmse_m"]  # the means are the model's
     assert b["nll_nats_m"] != a["nll_nats_m"]
     capsys.readouterr()
@@ -160,7 +166,7 @@ def test_api_calibrates_from_the_recordings_past(tiny_run):
     p = Predictor.load(tiny_run["out"] / "checkpoints" / "best.ckpt", device="cpu")
     rec = read_recording(tiny_run["data"].parent / "highd", 1)
     frame = 25 * 15 + 1  # 14 s in: 11 s of predictions with a full history before it
-    cal = OnlineCalibration(window_s=10.0, prior_weight=2.0)
+    cal = OnlineCalibration(window_s=10.0, prior_weight=2.0, upward_only=False)
     plain = p.predict_recording(rec, frame)
     online = p.predict_recording(rec, frame, calibration=cal)
     assert plain.keys() == online.keys()

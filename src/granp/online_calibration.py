@@ -30,16 +30,19 @@ from granp.errors import GranpError
 STATISTICS = ("mean", "quantile")
 CALIBRATIONS = ("none", "online")
 # Log-spaced bins of d2 for the windowed 95 % quantile (cumulative counts make every window O(bins));
-# 30 bins per decade: a bin spans 8 %, linear interpolation inside it is far finer than that.
+# 30 bins per decade (8 % each), linear in log d2 inside a bin.
 _EDGES = np.geomspace(1e-3, 1e5, 241)
 
 
 @dataclass(frozen=True)
 class OnlineCalibration:
-    window_s: float = 60.0  # how far back evidence reaches (by when its truth was observed)
+    # Defaults chosen on the validation splits of five simulated sets, GRANP and constant velocity
+    # (README "Online spread calibration"): the shortest window tried won, the mean beat the quantile in NLL
+    # and narrowing cost the calibrated GRANP more NLL (heavy-tailed errors) than it gained anywhere.
+    window_s: float = 20.0  # how far back evidence reaches (by when its truth was observed)
     prior_weight: float = 50.0  # pseudo-observations at the model's own spread (s2 = 1)
-    statistic: str = "quantile"  # mean | quantile
-    upward_only: bool = False  # never narrow the model's spread
+    statistic: str = "mean"  # mean | quantile
+    upward_only: bool = True  # never narrow the model's spread
     rate_hz: int = 5
 
     def __post_init__(self):
@@ -92,8 +95,7 @@ class OnlineCalibration:
             factor = _window_sum(np.where(seen, d2, 0.0), lo, hi) / np.maximum(count, 1) / 2.0
         else:
             factor = _window_quantile(d2, seen, lo, hi, 0.95) / CHI2_2DOF_95
-        factor = np.where(count > 0, factor, 1.0)
-        s2 = (self.prior_weight + count * factor) / np.maximum(self.prior_weight + count, 1e-12)
+        s2 = np.where(count > 0, (self.prior_weight + count * factor) / (self.prior_weight + np.maximum(count, 1)), 1.0)
         interp = np.stack([np.interp(np.arange(n_steps), anchors, e) for e in np.eye(len(anchors))])  # [A, T]
         return np.exp(np.log(s2) @ interp)
 
@@ -115,21 +117,23 @@ def _window_sum(x: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
 
 
 def _window_quantile(d2: np.ndarray, seen: np.ndarray, lo: np.ndarray, hi: np.ndarray, q: float) -> np.ndarray:
-    """The q-quantile of d2[lo:hi, j] for every (query, j), from cumulative counts of log-spaced bins."""
+    """The q-quantile of d2[lo:hi, j] for every (query, j), from cumulative counts of log-spaced bins,
+    kept only at the windows' bounds (O(N + U * bins) per step)."""
     out = np.ones(lo.shape)
-    log_edges = np.log(_EDGES)
+    log_edges, n_bins = np.log(_EDGES), len(_EDGES) - 1
     for j in range(d2.shape[1]):
-        b = np.clip(np.searchsorted(_EDGES, np.where(seen[:, j], d2[:, j], 1.0)) - 1, 0, len(_EDGES) - 2)
-        hist = np.zeros((len(d2) + 1, len(_EDGES) - 1))
-        hist[np.arange(1, len(d2) + 1)[seen[:, j]], b[seen[:, j]]] = 1.0
-        c = np.cumsum(hist, 0)
-        counts = c[hi[:, j]] - c[lo[:, j]]  # [U, bins]
+        bounds, where = np.unique(np.r_[lo[:, j], hi[:, j]], return_inverse=True)
+        segment = np.searchsorted(bounds, np.arange(len(d2)), side="right")[seen[:, j]]  # bounds at or before a row
+        b = np.clip(np.searchsorted(_EDGES, d2[seen[:, j], j]) - 1, 0, n_bins - 1)
+        hist = np.bincount(segment * n_bins + b, minlength=(len(bounds) + 1) * n_bins).reshape(-1, n_bins)
+        c = np.cumsum(hist, 0)  # c[i]: rows before bounds[i]
+        where = where.ravel()
+        counts = c[where[len(lo) :]] - c[where[: len(lo)]]  # [U, bins]
         below = np.cumsum(counts, 1)
-        n = below[:, -1]
-        rank = q * n
-        bin_ = np.minimum((below < rank[:, None]).sum(1), len(_EDGES) - 2)
-        before = np.take_along_axis(below, bin_[:, None], 1)[:, 0] - np.take_along_axis(counts, bin_[:, None], 1)[:, 0]
+        rank = q * below[:, -1]
+        bin_ = np.minimum((below < rank[:, None]).sum(1), n_bins - 1)
         inside = np.take_along_axis(counts, bin_[:, None], 1)[:, 0]
+        before = np.take_along_axis(below, bin_[:, None], 1)[:, 0] - inside
         frac = np.clip((rank - before) / np.maximum(inside, 1), 0, 1)
         out[:, j] = np.exp(log_edges[bin_] + frac * (log_edges[bin_ + 1] - log_edges[bin_]))
     return out

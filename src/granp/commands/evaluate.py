@@ -45,13 +45,17 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     g.add_argument("--calibration-statistic", default=OnlineCalibration.statistic, choices=STATISTICS,
                    help="quantile: 95 %% of the observed truths inside the 95 %% ellipse; mean: the likelihood's "
                    f"variance factor, mean d2 / 2 (default {OnlineCalibration.statistic})")  # fmt: skip
+    g.add_argument("--calibration-upward-only", action=argparse.BooleanOptionalAction,
+                   default=OnlineCalibration.upward_only,
+                   help="never narrow the model's spread (default on; --no-calibration-upward-only also narrows)")  # fmt: skip
     p.add_argument("--quiet", action="store_true", help="no progress bar")
 
 
 def calibration_of(args: argparse.Namespace) -> OnlineCalibration | None:
     if args.calibrate == "none":
         return None
-    return OnlineCalibration(args.calibration_window_s, args.calibration_prior, args.calibration_statistic)
+    return OnlineCalibration(args.calibration_window_s, args.calibration_prior, args.calibration_statistic,
+                             args.calibration_upward_only)  # fmt: skip
 
 
 def run(args: argparse.Namespace) -> None:
