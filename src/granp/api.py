@@ -9,7 +9,10 @@
 Predictions use the checkpoint's own context set (`context: paper`, training-split
 pairs stored at training time) or each scene's causal context, built from the
 recording's (or prepared split's) observed past before the frame (`context: scene`);
-no prepared data is needed to predict a recording.
+no prepared data is needed to predict a recording. `predict_recording(...,
+calibration=OnlineCalibration())` also scales the covariances by how wrong the
+predictions of the seconds before were on the states observed by the frame
+(granp.online_calibration).
 """
 
 from __future__ import annotations
