@@ -60,7 +60,8 @@ class OnlineCalibration:
         """Variance factors s2 [Q, T] of the predictions made at `query_keys` [Q, 3] (recording,
         direction, 5 Hz step t; default: `keys`), from the evidence: d2 [N, T] (squared Mahalanobis
         distance of each earlier prediction's truth, NaN where not observed) made at `keys` [N, 3]."""
-        d2, keys = np.asarray(d2, np.float64), np.asarray(keys, np.int64)
+        # An absurd error (a collapsed sigma) counts as very large, not infinite: one truth cannot blow up the factor.
+        d2, keys = np.minimum(np.asarray(d2, np.float64), _EDGES[-1]), np.asarray(keys, np.int64)
         query_keys = keys if query_keys is None else np.asarray(query_keys, np.int64)
         if d2.ndim != 2 or len(d2) != len(keys) or keys.shape[1:] != (3,) or query_keys.shape[1:] != (3,):
             raise GranpError(f"calibration: d2 [N, T] and keys [N, 3] expected, got {d2.shape} and {keys.shape}")
