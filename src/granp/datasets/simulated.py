@@ -10,6 +10,7 @@ import tempfile
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict, dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -19,6 +20,9 @@ from granp.datasets.highd import is_complete, write_recording
 from granp.errors import GranpError
 from granp.options import at_least, positive, require
 from granp.sim.profiles import DEFAULT_PROFILE, PROFILES
+
+if TYPE_CHECKING:  # eclipse-sumo, behind granp.sim.sumo, is an optional dependency
+    from granp.sim import SimConfig
 
 CONFIG_NAME = "simulation.json"
 WINDOW_LENGTH_M = 420.0
@@ -104,14 +108,15 @@ def simulate_dataset(
     return [out]
 
 
-def _simulate_one(
-    out: Path, cfg: DatasetConfig, rec_id: int, flow: tuple[float, float], phase: tuple[float, float], q
-) -> dict:
-    from granp.sim import SimConfig, simulate
+def recording_sim_config(
+    cfg: DatasetConfig, rec_id: int, flow: tuple[float, float], phase: tuple[float, float]
+) -> SimConfig:
+    """The SUMO run of recording ``rec_id`` (1-based) of a call, with its base demand and cycle phase."""
+    from granp.sim import SimConfig
 
     seed = int(np.random.SeedSequence([cfg.seed, rec_id]).generate_state(1)[0] % (2**31))
     profile = PROFILES[cfg.profile]
-    sim_cfg = SimConfig(
+    return SimConfig(
         minutes=cfg.minutes,
         seed=seed,
         lanes_per_direction=cfg.lanes_per_direction,
@@ -122,6 +127,14 @@ def _simulate_one(
         demand_knots_upper=profile.demand_knots(cfg.minutes * 60, phase[0]),
         demand_knots_lower=profile.demand_knots(cfg.minutes * 60, phase[1]),
     )
+
+
+def _simulate_one(
+    out: Path, cfg: DatasetConfig, rec_id: int, flow: tuple[float, float], phase: tuple[float, float], q
+) -> dict:
+    from granp.sim import simulate
+
+    sim_cfg = recording_sim_config(cfg, rec_id, flow, phase)
     with tempfile.TemporaryDirectory(prefix=f"granp-sim-{rec_id:02d}-") as work:
         raw = simulate(sim_cfg, Path(work), progress=lambda frac: q.put((rec_id, frac)))
     rec = build_recording(

@@ -95,6 +95,7 @@ class RawTraffic:
     collisions: int = 0  # collisions SUMO reported during the whole run
     requested: int = 0  # vehicles whose departure time falls within the run
     inserted: int = 0  # of those, vehicles SUMO could put on the road (a queue at the entry blocks it)
+    sumo_seconds: float = 0.0  # SUMO's own wall time for the run (its statistics), for benchmarks only
 
 
 def simulate(
@@ -124,7 +125,8 @@ def simulate(
     _write_recorded_area(area, layout)
     command = _sumo_command(config, net, routes, area, fcd, collisions, statistics, end_time)
     _run_with_progress(command, end_time, workdir / "sumo.log", progress)
-    inserted = int(ET.parse(statistics).getroot().find("vehicles").attrib["inserted"])
+    stats = ET.parse(statistics).getroot()
+    inserted = int(stats.find("vehicles").attrib["inserted"])
 
     tracks = _tracks_from_fcd(fcd, demand, layout, config)
     tracks, vehicles = _number_vehicles(tracks, demand)
@@ -138,6 +140,7 @@ def simulate(
         collisions=len(ET.parse(collisions).getroot()),
         requested=len(demand),
         inserted=inserted,
+        sumo_seconds=float(stats.find("performance").attrib["clockDuration"]),
     )
 
 
