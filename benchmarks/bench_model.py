@@ -1,6 +1,7 @@
 """GRANP speed on this CPU at the default size: training and inference throughput, latency.
 
-    python benchmarks/bench_model.py --data PREPARED [--context paper|scene] [--hidden 64 --heads 4] [--profile]
+    python benchmarks/bench_model.py --data PREPARED [--context paper|scene] [--hidden 64 --heads 4]
+        [--spread-from all|h_z] [--scene-range-m 100] [--profile]
 
 Training: target samples per second through forward, ELBO and backward with Adam
 (batches as `granp train` serves them: paper context, 128 targets + 32 context
@@ -26,6 +27,7 @@ import torch
 from granp.config import TrainConfig
 from granp.datasets.context import CONTEXTS
 from granp.datasets.prepared import PreparedData
+from granp.models.decoder import SPREAD_FROM
 from granp.models.granp import GranpOptions
 from granp.models.registry import build_model
 
@@ -38,11 +40,15 @@ def main() -> None:
     ap.add_argument("--steps", type=int, default=30)
     ap.add_argument("--profile", action="store_true")
     ap.add_argument("--context", default=GranpOptions.context, choices=CONTEXTS)
+    ap.add_argument("--spread-from", default=GranpOptions.spread_from, choices=SPREAD_FROM)
+    ap.add_argument("--scene-range-m", type=float, default=GranpOptions.scene_range_m)
     args = ap.parse_args()
-    cfg = TrainConfig(options={"hidden": args.hidden, "heads": args.heads, "context": args.context})
+    cfg = TrainConfig(options={"hidden": args.hidden, "heads": args.heads, "context": args.context,
+                               "spread_from": args.spread_from, "scene_range_m": args.scene_range_m})  # fmt: skip
     opts = GranpOptions(**cfg.options)
     print(
-        f"torch {torch.__version__}, {torch.get_num_threads()} threads, hidden {opts.hidden}, heads {opts.heads}, context {opts.context}"
+        f"torch {torch.__version__}, {torch.get_num_threads()} threads, hidden {opts.hidden}, heads {opts.heads}, "
+        f"context {opts.context}, spread_from {opts.spread_from}, scene_range_m {opts.scene_range_m:g}"
     )
 
     data = PreparedData(args.data)

@@ -72,7 +72,7 @@ class GranpOptions:
     context: str = "scene"  # paper | scene | similar (see the module docstring); scene won on validation
     scene_window_s: float = 10.0  # scene: reference steps of the windows reach this far back from t
     scene_ref_every_s: float = 2.0  # scene: spacing of the reference steps
-    scene_range_m: float = 300.0  # scene: a target attends to windows within this longitudinal distance
+    scene_range_m: float = 100.0  # scene: a target attends to windows within this longitudinal distance
     scene_max_pairs: int = 256  # scene: windows per scene at most
     scene_targets: int = 16  # scene: targets per scene in a training batch at most
     similar_k: int = 32  # similar: nearest training pairs per target
@@ -83,7 +83,7 @@ class GranpOptions:
     residuals_to: str = "both"
     # which inputs the decoder's spread reads: "all" ([r*, H, z], as its mean), or "h_z" (H and z: what the
     # context says about how unpredictable traffic is now reaches the spread through z alone)
-    spread_from: str = "all"
+    spread_from: str = "h_z"
     # scene: the deterministic path reads only the windows whose reference step is at most this many seconds
     # before t (None: all of scene_window_s); the latent path still pools them all, so how traffic here
     # deviated from constant velocity over the whole window (the older windows' 5 s futures) reaches the
@@ -101,6 +101,11 @@ class GranpOptions:
         require(self, "spread_from", self.spread_from in SPREAD_FROM, f"one of {', '.join(SPREAD_FROM)}")
         w = self.deterministic_window_s
         require(self, "deterministic_window_s", w is None or w > 0, "positive or null")
+
+    # Options whose default changed (spread_from h_z and scene_range_m 100 won on validation, README "Shipped
+    # checkpoint"), with the value a checkpoint saved before meant: its options list every value then in use,
+    # so one that lacks a key was saved before the key existed and used this value
+    SAVED_BEFORE = {"spread_from": "all", "scene_range_m": 300.0}
 
     @staticmethod
     def upgrade(values: dict) -> dict:
