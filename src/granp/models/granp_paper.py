@@ -19,6 +19,7 @@ from granp.models.granp import GRANP, GranpOptions
 class GranpPaperOptions(GranpOptions):
     decoding: str = "absolute_per_step"
     context: str = "paper"
+    spread_from: str = "all"  # the paper's decoder reads [r*, H, z] for the mean and the spread
 
 
 class GRANPPaper(GRANP):
