@@ -129,11 +129,11 @@ def test_cli_writes_calibration(tiny_prepared, tmp_path, capsys):
 
     plain, online = tmp_path / "none.json", tmp_path / "online.json"
     base = ["evaluate", "--model", "cv", "--data", str(tiny_prepared), "--quiet", "--json"]
-    assert main([*base, str(plain)]) == 0
+    assert main([*base, str(plain), "--calibrate", "none"]) == 0
     assert main([*base, str(online), "--calibrate", "online", "--calibration-window-s", "20",
                  "--calibration-prior", "3", "--calibration-statistic", "quantile", "--no-calibration-upward-only"]) == 0  # fmt: skip
     a, b = json.loads(plain.read_text()), json.loads(online.read_text())
-    assert a["calibration"] == {"method": "none"}
+    assert a["calibration"] == {"method": "none", "requested": "none"}
     cal = b["calibration"]
     assert (cal["method"], cal["window_s"], cal["prior_weight"], cal["statistic"], cal["upward_only"]) == (
         "online",
@@ -148,6 +148,24 @@ def test_cli_writes_calibration(tiny_prepared, tmp_path, capsys):
     assert main([*base, str(tmp_path / "x.json"), "--calibrate", "online", "--calibration-prior", "-2"]) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "prior_weight must be 0 or positive" in err
+    assert main([*base, str(tmp_path / "y.json"), "--calibrate", "none", "--calibration-prior", "3"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.endswith("--calibration-prior: calibration options need --calibrate online or auto, not none")
+    assert not (tmp_path / "y.json").exists()
+
+
+def test_auto_calibrates_gaussians_only(tiny_prepared, tmp_path):
+    """The default: a Gaussian model is calibrated online with the default options; the JSON says so."""
+    from granp.evaluate import evaluate
+
+    auto = evaluate("cv", tiny_prepared)
+    assert auto["calibration"] == {
+        **evaluate("cv", tiny_prepared, calibrate="online")["calibration"],
+        "requested": "auto",
+    }
+    assert (auto["calibration"]["method"], auto["calibration"]["window_s"]) == ("online", OnlineCalibration.window_s)
+    with pytest.raises(GranpError, match="--calibrate must be one of auto, online, none, not 'always'"):
+        evaluate("cv", tiny_prepared, calibrate="always")
 
 
 def _d2(mean, cov, truth):

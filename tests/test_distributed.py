@@ -92,7 +92,7 @@ def test_ddp_on_two_cpu_processes_logs_the_metrics_of_the_whole_validation_split
     assert "GLOBAL_RANK: 1, MEMBER: 2/2" in proc.stderr  # two processes really ran
     logged = _read_metrics(next(out.glob("logs/version_*/metrics.csv")))
     best = out / "checkpoints" / "best.ckpt"
-    single = evaluate("granp", tiny_prepared, split="val", ckpt=best, batch_size=512)
+    single = evaluate("granp", tiny_prepared, split="val", ckpt=best, batch_size=512, calibrate="none")
     assert logged["val_n_samples"] == single["n_samples"] == len(PreparedData(tiny_prepared).split("val"))
     for h in range(1, 6):
         assert logged[f"val_rmse_m_{h}s"] == pytest.approx(single["rmse_m"][h - 1], abs=1e-4)

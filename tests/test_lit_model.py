@@ -27,7 +27,7 @@ def test_trainer_test_logs_the_evaluate_metrics(tiny_run):
     ckpt = tiny_run["out"] / "checkpoints" / "best.ckpt"
     module = load_checkpoint(ckpt)
     logged = _trainer().test(module, _data(tiny_run, module), verbose=False)[0]
-    single = evaluate("granp", tiny_run["data"], split="test", ckpt=ckpt)
+    single = evaluate("granp", tiny_run["data"], split="test", ckpt=ckpt, calibrate="none")
     assert logged["test_n_samples"] == single["n_samples"]
     for h in range(1, 6):
         assert logged[f"test_rmse_m_{h}s"] == pytest.approx(single["rmse_m"][h - 1], abs=1e-4)

@@ -153,7 +153,7 @@ def test_cv_is_evaluated_with_the_spread_of_the_evaluated_sets_training_split(ti
     from granp.metrics.trajectory import TrajectoryMetrics
 
     data = PreparedData(tiny_prepared)
-    result = evaluate("cv", tiny_prepared, "test")
+    result = evaluate("cv", tiny_prepared, "test", calibrate="none")
     test = data.split("test")
     batch = test.batch(np.arange(len(test)))
     cov = residual_cov(data.split("train"), seed=0)

@@ -29,7 +29,7 @@ def run_ablation(
     out = Path(out)
     rows = []
     for kind in (None, *ABLATIONS):
-        r = evaluate("granp", data, split, ckpt, seed=seed, ablate=kind)
+        r = evaluate("granp", data, split, ckpt, seed=seed, ablate=kind, calibrate="none")
         log(f"{kind or 'none'}: NLL at 5 s {r['nll_nats_m'][-1]:.3f} nats, RMSE at 5 s {r['rmse_m'][-1]:.3f} m")
         rows.append(r)
     result = {"checkpoint": str(ckpt), "data": str(data), "split": split, "context": rows[0]["context"], "evaluations": rows,

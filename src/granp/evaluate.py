@@ -16,7 +16,7 @@ from granp.distributions import BivariateGaussian
 from granp.errors import GranpError
 from granp.metrics.trajectory import HORIZONS_S, TrajectoryMetrics
 from granp.models.registry import build_model, model_class, model_options
-from granp.online_calibration import OnlineCalibration, OnlineEvidence
+from granp.online_calibration import CALIBRATIONS, OnlineCalibration, OnlineEvidence
 from granp.progress import bar
 from granp.runs import load_checkpoint, resolve_device
 
@@ -24,14 +24,18 @@ from granp.runs import load_checkpoint, resolve_device
 def evaluate(model: str, data: str | Path, split: str = "test", ckpt: str | Path | None = None,
              batch_size: int = 512, seed: int = 0, ablate: str | None = None, device: str | None = None,
              progress: bool = False, ego_only: bool = False,
-             calibration: OnlineCalibration | None = None) -> dict:  # fmt: skip
+             calibrate: str = "auto", calibration: OnlineCalibration | None = None) -> dict:  # fmt: skip
     """Metrics of `model` on `split`; `ablate` (GRANP: deterministic, latent or context) knocks out one
     part of the neural process (see GRANP.set_ablation). `device`: where the model runs (auto: cuda
     if this machine has one, else cpu). A model that needs no training (constant velocity) takes no
     `ckpt`: it is fitted on `data`'s own training split here.
     `ego_only`: only the samples that have an ego (granp.datasets.ego; PiP's comparable subset).
-    `calibration`: scale each prediction's covariance by the split's own earlier predictions whose truth
-    was observed by its time t (granp.online_calibration), in a second pass over the split's predictions."""
+    `calibrate` online: scale each prediction's covariance by the split's own earlier predictions whose
+    truth was observed by its time t (granp.online_calibration, with `calibration`'s options, default
+    OnlineCalibration()), in a second pass over the split's predictions; auto: online for a model that
+    predicts one Gaussian per step as its likelihood, none for the others; none: the model's own spread."""
+    if calibrate not in CALIBRATIONS:
+        raise GranpError(f"--calibrate must be one of {', '.join(CALIBRATIONS)}, not '{calibrate}'")
     cls = model_class(model)  # fails clearly on an unknown name
     prepared = PreparedData(data)
     ds = prepared.split(split)
@@ -71,8 +75,15 @@ def evaluate(model: str, data: str | Path, split: str = "test", ckpt: str | Path
     # untimed warm-up batch (first-call allocations), with the threads the caller set (recorded below).
     with torch.no_grad():
         warm = net.predict(move_data_to_device(next(iter(loader)), where))
-    if calibration is not None and not isinstance(warm, BivariateGaussian):
-        raise GranpError(f"--calibrate online: {model} predicts a {type(warm).__name__}, not one Gaussian per step")
+    gaussian = isinstance(warm, BivariateGaussian) and net.has_likelihood  # S-GAN's fitted Gaussian is no likelihood
+    if calibrate == "online" and not gaussian:
+        raise GranpError(
+            f"--calibrate online: {model} predicts no Gaussian likelihood per step ({type(warm).__name__})"
+        )
+    if calibrate == "none" or not gaussian:
+        calibration = None
+    elif calibration is None:
+        calibration = OnlineCalibration()
     online = OnlineEvidence(scene_keys(ds)) if calibration is not None else None
     torch.manual_seed(seed)
     elapsed = 0.0
@@ -92,8 +103,8 @@ def evaluate(model: str, data: str | Path, split: str = "test", ckpt: str | Path
             extras.update(batch)
     if online is not None:
         metrics.update(*online.calibrated(calibration))
-    extra["calibration"] = {"method": "none"} if calibration is None else {
-        "method": "online", **calibration.to_dict(),
+    extra["calibration"] = {"method": "none", "requested": calibrate} if calibration is None else {
+        "method": "online", "requested": calibrate, **calibration.to_dict(),
         "applies_to": "rmse_m (unchanged), nll_nats_m, coverage95 and their per-agent and by-manoeuvre figures"}  # fmt: skip
     if extras is not None:
         extra.update(extras.compute())

@@ -20,15 +20,21 @@ means little change; `upward_only` never narrows. The mean is untouched: covaria
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
-import torch
 
-from granp.distributions import CHI2_2DOF_95, BivariateGaussian
 from granp.errors import GranpError
 
+if TYPE_CHECKING:  # torch is imported where it is used: `granp evaluate --help` reads this module's defaults
+    import torch
+
+    from granp.distributions import BivariateGaussian
+
 STATISTICS = ("mean", "quantile")
-CALIBRATIONS = ("none", "online")
+# auto: online for a model that predicts one Gaussian per step, none for the others (a mixture's region
+# has no Mahalanobis distance to measure its errors by).
+CALIBRATIONS = ("auto", "online", "none")
 # Log-spaced bins of d2 for the windowed 95 % quantile (cumulative counts make every window O(bins));
 # 30 bins per decade (8 % each), linear in log d2 inside a bin.
 _EDGES = np.geomspace(1e-3, 1e5, 241)
@@ -95,6 +101,8 @@ class OnlineCalibration:
         if self.statistic == "mean":
             factor = _window_sum(np.where(seen, d2, 0.0), lo, hi) / np.maximum(count, 1) / 2.0
         else:
+            from granp.distributions import CHI2_2DOF_95
+
             factor = _window_quantile(d2, seen, lo, hi, 0.95) / CHI2_2DOF_95
         s2 = np.where(count > 0, (self.prior_weight + count * factor) / (self.prior_weight + np.maximum(count, 1)), 1.0)
         interp = np.stack([np.interp(np.arange(n_steps), anchors, e) for e in np.eye(len(anchors))])  # [A, T]
@@ -104,6 +112,10 @@ class OnlineCalibration:
         """Scaled covariances: `query_cov` [Q, T, 2, 2] (default `cov`, the evidence's own) times the
         factors from the evidence's mean [N, T, 2], cov [N, T, 2, 2] and truth [N, T, 2] (NaN where
         not observed yet). The means are the caller's, unchanged."""
+        import torch
+
+        from granp.distributions import BivariateGaussian
+
         mean, cov, truth = (torch.as_tensor(x, dtype=torch.float64) for x in (mean, cov, truth))
         d2 = BivariateGaussian.from_cov(mean, cov).mahalanobis2(truth).numpy()
         s2 = self.scale_factors(d2, keys, query_keys)
@@ -155,6 +167,10 @@ class OnlineEvidence:
 
     def calibrated(self, calibration: OnlineCalibration) -> tuple[BivariateGaussian, torch.Tensor, dict]:
         """(scaled predictions, truths, batch fields) of every collected sample, in collection order."""
+        import torch
+
+        from granp.distributions import BivariateGaussian
+
         mean, sigma, rho = (torch.cat([p[0][i] for p in self.parts]) for i in range(3))
         batch = {k: torch.cat([p[1][k] for p in self.parts]) for k in self.KEPT}
         pred = BivariateGaussian(mean, sigma, rho)

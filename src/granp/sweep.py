@@ -56,7 +56,7 @@ def run_sweep(data: str | Path, hidden: list[int], heads: list[int], out: str | 
         if r.get("data_sha256") == data_sha256 and r.get("checkpoint") == str(best) and r.get("seed") == seed:
             log(f"{run_name(h, k)}: done before, kept")
         else:
-            r = evaluate("granp", data, "test", best, seed=seed)
+            r = evaluate("granp", data, "test", best, seed=seed, calibrate="none")
             write_json(r, result_path)
         log(f"{run_name(h, k)}: {summary_line(r)}")
         runs.append({"hidden": h, "heads": k, "rmse_m": r["rmse_m"], "nll_nats_m": r["nll_nats_m"],

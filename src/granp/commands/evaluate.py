@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 
 from granp.cli_args import seed
+from granp.errors import GranpError
 from granp.online_calibration import CALIBRATIONS, STATISTICS, OnlineCalibration
 
 
@@ -34,28 +35,37 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--ego-only", action="store_true", help="only the samples that have an ego (PiP's planning input; "
                    "the nearest grid neighbour whose recorded future is complete)")  # fmt: skip
     g = p.add_argument_group("online spread calibration (granp.online_calibration)")
-    g.add_argument("--calibrate", default="none", choices=CALIBRATIONS,
+    g.add_argument("--calibrate", default="auto", choices=CALIBRATIONS,
                    help="online: scale each prediction's covariance at time t by how wrong the split's earlier "
-                   "predictions of the same recording and direction were on the truths observed by t (default none)")  # fmt: skip
-    g.add_argument("--calibration-window-s", type=float, default=OnlineCalibration.window_s,
+                   "predictions of the same recording and direction were on the truths observed by t; auto (default): "
+                   "online for a model that predicts one Gaussian per step, none for a mixture (CS-LSTM, ...)")  # fmt: skip
+    g.add_argument("--calibration-window-s", type=float, default=None,
                    help=f"seconds of observed truths used (default {OnlineCalibration.window_s:g})")  # fmt: skip
-    g.add_argument("--calibration-prior", type=float, default=OnlineCalibration.prior_weight,
+    g.add_argument("--calibration-prior", type=float, default=None,
                    help="pseudo-observations at the model's own spread: little evidence, little change "
                    f"(default {OnlineCalibration.prior_weight:g})")  # fmt: skip
-    g.add_argument("--calibration-statistic", default=OnlineCalibration.statistic, choices=STATISTICS,
+    g.add_argument("--calibration-statistic", default=None, choices=STATISTICS,
                    help="quantile: 95 %% of the observed truths inside the 95 %% ellipse; mean: the likelihood's "
                    f"variance factor, mean d2 / 2 (default {OnlineCalibration.statistic})")  # fmt: skip
-    g.add_argument("--calibration-upward-only", action=argparse.BooleanOptionalAction,
-                   default=OnlineCalibration.upward_only,
+    g.add_argument("--calibration-upward-only", action=argparse.BooleanOptionalAction, default=None,
                    help="never narrow the model's spread (default on; --no-calibration-upward-only also narrows)")  # fmt: skip
     p.add_argument("--quiet", action="store_true", help="no progress bar")
 
 
-def calibration_of(args: argparse.Namespace) -> OnlineCalibration | None:
-    if args.calibrate == "none":
-        return None
-    return OnlineCalibration(args.calibration_window_s, args.calibration_prior, args.calibration_statistic,
-                             args.calibration_upward_only)  # fmt: skip
+_OPTIONS = {
+    "calibration_window_s": "window_s",
+    "calibration_prior": "prior_weight",
+    "calibration_statistic": "statistic",
+    "calibration_upward_only": "upward_only",
+}
+
+
+def calibration_of(args: argparse.Namespace) -> OnlineCalibration:
+    given = {field: getattr(args, name) for name, field in _OPTIONS.items() if getattr(args, name) is not None}
+    if given and args.calibrate == "none":
+        flags = ", ".join("--" + name.replace("_", "-") for name in _OPTIONS if getattr(args, name) is not None)
+        raise GranpError(f"{flags}: calibration options need --calibrate online or auto, not none")
+    return OnlineCalibration(**given)
 
 
 def run(args: argparse.Namespace) -> None:
@@ -64,9 +74,9 @@ def run(args: argparse.Namespace) -> None:
     calibration = calibration_of(args)  # a bad option fails before the model is loaded
     result = evaluate(args.model, args.data, args.split, args.ckpt, seed=args.seed, ablate=args.ablate,
                       device=args.device, progress=not args.quiet, ego_only=args.ego_only,
-                      calibration=calibration)  # fmt: skip
+                      calibrate=args.calibrate, calibration=calibration)  # fmt: skip
     ablated = (f", ablated: {args.ablate}" if args.ablate else "") + (", those with an ego" if args.ego_only else "")
-    ablated += ", online calibration" if calibration is not None else ""
+    ablated += ", online calibration" if result["calibration"]["method"] == "online" else ""
     print(f"{args.model} on the {args.split} split ({result['n_samples']} samples{ablated}), per-sample averaging:")
     print(format_table([result]))
     if args.json:
