@@ -234,6 +234,8 @@ def test_report_has_table_and_figure(run, tmp_path):
     assert png.stat().st_size > 10_000 and (copy / "figures" / "cases.svg").exists()
     cv = json.loads((copy / "eval_cv.json").read_text())
     assert f"{cv['rmse_m'][0]:.2f}" in text
+    # evaluate's default calibrates both Gaussian models online, and the report says so
+    assert "Spread calibration: cv: online (granp.online_calibration), granp: online" in text
 
 
 def test_case_picking(tiny_prepared):

@@ -112,9 +112,9 @@ def write_report(run: str | Path, benchmark: str | Path | None = None, sweep: st
         ("p", f"Data: `{info['data']}`; checkpoint: `{ckpt}`; test split, {results[0]['n_samples']} samples."),
         (
             "p",
-            "GRANP's figures use the decoder's Gaussian with z at the mean of q(z | context), the context being "
-            "training-split pairs stored in the checkpoint; constant velocity (cv) has a Gaussian spread per "
-            "horizon fitted on the training split. Per-sample averaging:",
+            "GRANP's figures use the decoder's Gaussian with z at the mean of q(z | C), C its context set (the "
+            "mode is each evaluation's `context`); constant velocity (cv) has a Gaussian spread per horizon fitted "
+            f"on the training split. Spread calibration: {_calibrations(results)}. Per-sample averaging:",
         ),  # fmt: skip
         ("table", *table_one(results)),
         ("p", "Per-agent averaging (PiP's default):"),
@@ -157,7 +157,7 @@ def write_report(run: str | Path, benchmark: str | Path | None = None, sweep: st
             blocks.append(("img", png, f"{case}: the three largest attention weights of the target"))
     blocks.append(("h2", "Calibration and errors by manoeuvre"))
     png = calibration_figure(calibration_data(model, split), figs / "calibration", f"{name}, test split")[0]
-    blocks.append(("img", png, "reliability diagram per horizon and RMSE by manoeuvre"))
+    blocks.append(("img", png, "reliability diagram per horizon (the model's own spread) and RMSE by manoeuvre"))
     if sweep_data is not None:
         from granp.sweep import sweep_figure
 
@@ -170,3 +170,9 @@ def write_report(run: str | Path, benchmark: str | Path | None = None, sweep: st
     with atomic_path(page) as tmp:
         tmp.write_text(render_html(blocks, title))
     return [md, page]
+
+
+def _calibrations(results: list[dict]) -> str:
+    """Which spread each evaluation's figures are of (granp evaluate --calibrate)."""
+    said = {"online": "online (granp.online_calibration)", "none": "the model's own"}
+    return ", ".join(f"{r['model']}: {said[r.get('calibration', {}).get('method', 'none')]}" for r in results)
