@@ -12,3 +12,7 @@ nlslstm:
   options: {pretrain_epochs: 0}
 pip:
   options: {pretrain_epochs: 0}
+# The table was run before GRANP's defaults became spread_from: h_z and scene_range_m: 100
+# (README "Shipped checkpoint"); these pin the options it was run with, so the command reproduces it.
+granp:
+  options: {spread_from: all, scene_range_m: 300}
