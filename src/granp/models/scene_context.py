@@ -40,9 +40,11 @@ def offset_features(d: torch.Tensor, same: torch.Tensor, range_m: float, window_
     widths = (lon_w, LAT_WIDTH_M, t_w)
     # exp(-0.5 ((x - c) / w)^2) of every RBF at once: x * s - c * s (s = sqrt(0.5) / w) for all RBFs is one
     # product of d with a [3, RBFs] matrix (each column one coordinate's s), then squared and exp'd in place.
+    # The exponent is capped at 80 (exp(-80) ~ 2e-35, still a normal float32): far windows would otherwise
+    # give denormals, which make exp and everything after it several times slower on a CPU.
     select = torch.block_diag(*[torch.full((1, len(c)), math.sqrt(0.5) / w) for c, w in zip(centres, widths)]).to(d)
     shift = -torch.cat([c * (math.sqrt(0.5) / w) for c, w in zip(centres, widths)]).to(d)
-    rbf = torch.addmm(shift, d.reshape(-1, 3), select).square_().neg_().exp_().view(*d.shape[:-1], -1)
+    rbf = torch.addmm(shift, d.reshape(-1, 3), select).square_().clamp_max_(80.0).neg_().exp_().view(*d.shape[:-1], -1)
     return torch.cat([rbf, same[..., None].to(d.dtype)], -1)
 
 
