@@ -16,7 +16,8 @@ from granp.datasets.simulated import DatasetConfig, recording_phases, simulate_d
 from granp.errors import GranpError  # noqa: E402
 from granp.sim.demand import demand_rate  # noqa: E402
 
-SHORT = {"freeflow": 0.25, "mixed": 0.25, "congested": 0.5}  # recorded minutes per test run
+# recorded minutes per test run; congested long enough for the queue to reach the window
+SHORT = {"freeflow": 0.25, "mixed": 0.25, "congested": 1.5}
 
 
 def test_mixed_cycle_repeats_and_warmup_knots_shift():

@@ -13,6 +13,7 @@ import numpy as np
 import pandas as pd
 from scipy.special import ndtri
 
+from granp.sim.drift import Drift
 from granp.sim.network import LANE_WIDTH, SPEED_LIMIT
 
 N_CAR_TYPES = 80
@@ -37,16 +38,13 @@ class Spread:
 
 
 # Per-type parameters, named as SUMO's vType attributes except lc_duration
-# (seconds), which becomes the lateral speed maxSpeedLat. EIDM (SUMO's Extended
-# IDM, Salles et al. 2020, with Treiber's Human Driver Model errors): accel = a,
-# decel = comfortable b, tau = desired time gap T, minGap = s0; sigmaerror is
-# the standard deviation (m/s^2) of a driving error added to the acceleration,
-# a Wiener-like process with correlation time tPersDrive: drivers drift around
-# their desired speed and do not hold a gap exactly, which is what makes real
-# longitudinal motion hard to extrapolate. sigmagap/sigmaleader are errors in
-# the perceived gap and leader speed, treaction the time between action points
-# (reaction time; 0.3-0.8 s made the crawl upstream of a broken-down merge stop and
-# go harder: brake share of a congested test split 43 % against 29 % at 0.2-0.4 s).
+# (seconds), which becomes the lateral speed maxSpeedLat. IDM (Treiber's Intelligent
+# Driver Model): accel = a, decel = comfortable b, tau = desired time gap T, minGap =
+# s0. Drivers do not hold a speed: each one's desired speed drifts (DRIFT below), which
+# is what makes real longitudinal motion hard to extrapolate. (SUMO's EIDM with its
+# driving error did that too, but left single vehicles crawling at a constant
+# 1.6-1.8 m/s downstream of the merge with an empty road ahead, holding the merge's
+# discharge for minutes, so that a breakdown was all or nothing; IDM has none.)
 # LC2013: lcSpeedGain/lcKeepRight trade overtaking against returning to the right;
 # with fluctuating speeds, a smaller lcSpeedGain keeps the lane-change rate near
 # highD's, and a keepRight of 0.5 instead of 1.2 (drivers stay out a while after
@@ -65,11 +63,6 @@ CAR_SPREADS = {
     "lcAssertive": Spread(1.3, 0.2, 1.0, 2.0),
     "lcCooperative": Spread(0.8, 0.2, 0.3, 1.0),
     "lc_duration": Spread(3.5, 0.6, 2.5, 5.0),
-    "sigmaerror": Spread(0.25, 0.08, 0.1, 0.45),
-    "tPersDrive": Spread(4.0, 1.0, 2.0, 6.0),
-    "sigmagap": Spread(0.05, 0.02, 0.0, 0.1),
-    "sigmaleader": Spread(0.02, 0.01, 0.0, 0.05),
-    "treaction": Spread(0.3, 0.05, 0.2, 0.4),
 }
 TRUCK_SPREADS = {
     "length": Spread(14.5, 3.0, 9.0, 18.75),
@@ -83,11 +76,6 @@ TRUCK_SPREADS = {
     "lcAssertive": Spread(1.0, 0.1, 0.8, 1.2),
     "lcCooperative": Spread(0.9, 0.1, 0.5, 1.0),
     "lc_duration": Spread(4.5, 0.6, 3.5, 6.0),
-    "sigmaerror": Spread(0.15, 0.05, 0.05, 0.3),
-    "tPersDrive": Spread(5.0, 1.0, 3.0, 7.0),
-    "sigmagap": Spread(0.05, 0.02, 0.0, 0.1),
-    "sigmaleader": Spread(0.02, 0.01, 0.0, 0.05),
-    "treaction": Spread(0.3, 0.05, 0.2, 0.4),
 }
 # Desired speeds in km/h, drawn per vehicle. German lorries are limited to
 # 80 km/h by law but to about 90 km/h by their governors; drivers choose
@@ -96,7 +84,17 @@ TRUCK_SPREADS = {
 CAR_DESIRED_SPEED = Spread(135.0, 18.0, 100.0, 200.0)
 TRUCK_DESIRED_SPEED = Spread(84.0, 4.0, 74.0, 92.0)
 
-CAR_FOLLOW_MODEL = "EIDM"
+# Each car driver's desired speed drifts around the sampled one (sim/drift.py): a
+# deviation of 15 % (sd) with a memory of 10 s. IDM follows its desired speed with a lag
+# of a few seconds, so speeds change over 3 s about as much as highD's drivers' do; a
+# memory of 5 s made the 1 s extrapolation errors too large (constant-velocity RMSE at
+# 1 s, >= 80 km/h, 0.40 m against highD's 0.28), 10 % and 20 s left traffic too regular
+# (RMS acceleration 0.34 m/s^2, speed change over 3 s 0.65 m/s, 2 x 5 minutes of `mixed`).
+# Lorries hold their governed speed: with a drift they overtook each other (lane changes
+# per slow lorry 0.17 -> 0.29).
+DRIFT = {"Car": Drift(sd=0.15, tau_s=10.0), "Truck": Drift(sd=0.0, tau_s=10.0)}
+
+CAR_FOLLOW_MODEL = "IDM"
 VCLASS = {"Car": "passenger", "Truck": "truck"}
 MAX_SPEED = {"Car": 60.0, "Truck": 30.0}  # physical limits above any desired speed
 EMERGENCY_DECEL = {"Car": 9.0, "Truck": 7.0}
@@ -230,7 +228,8 @@ def sample_vehicles(
     vehicles["sumo_id"] = [f"v{i:06d}" for i in range(n)]
     for column in ("type_id", "class", "length", "width"):
         vehicles[column] = chosen[column]
-    vehicles["speed_factor"] = desired_kmh / 3.6 / SPEED_LIMIT
+    # Rounded as written to SUMO, so that the drift moves around exactly the departure factor.
+    vehicles["speed_factor"] = (desired_kmh / 3.6 / SPEED_LIMIT).round(4)
     return vehicles
 
 

@@ -68,15 +68,17 @@ PROFILES = {
         knots=((0.0, 0.9), (30.0, 0.9), (60.0, 1.45), (120.0, 1.45), (150.0, 0.4), (300.0, 0.4)),
         period_s=300.0,
     ),
-    # A queue built during the warm-up, then demand near the merge's discharge rate.
-    # (A stronger warm-up surge, 2.2 x, followed by 0.9 x, built a longer queue: mean car
-    # speed 12.6 instead of 26 km/h, brake share 38 instead of 43 %; not kept.)
+    # A queue built during the warm-up, then demand a little above what the broken-down
+    # merge discharges. With IDM the merge carries more than it did with EIDM: 1.5 x in
+    # the warm-up no longer broke it down, and after 2.0 x a queue held at 1.0 x dissolved
+    # within minutes (5-minute recording: mean car speed 91 km/h) and at 1.1 x thinned
+    # (63 km/h, brake share of the test split 40 %); at 1.2 x it stays (37 km/h, 36 %).
     "congested": Profile(
         "congested",
         lane_drop=True,
         flow_range=(1900.0, 2100.0),
         warmup_s=300.0,
-        knots=((-300.0, 1.5), (-120.0, 1.5), (-60.0, 1.0)),
+        knots=((-300.0, 2.0), (-120.0, 2.0), (-60.0, 1.2)),
     ),
 }
 DEFAULT_PROFILE = "mixed"

@@ -2,9 +2,8 @@
 
 from __future__ import annotations
 
-import os
-import re
-import subprocess
+import contextlib
+import io
 import xml.etree.ElementTree as ET
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -15,7 +14,8 @@ import pandas as pd
 from scipy.ndimage import gaussian_filter1d
 
 from granp.options import positive, require
-from granp.sim.demand import sample_types, sample_vehicles, write_routes
+from granp.sim.demand import DRIFT, sample_types, sample_vehicles, write_routes
+from granp.sim.drift import SpeedFactorDrift
 from granp.sim.network import WINDOW_LENGTH, RoadLayout, build_network
 
 FRAME_RATE = 25
@@ -35,8 +35,8 @@ SPATIAL_MARGIN = 60.0 * SMOOTHING_REACH_S
 # model; the per-type maxSpeedLat then sets each vehicle's actual duration.
 LANE_CHANGE_DURATION_S = 4.0
 RECORDED_AREA = "recorded"
-STEP_LOG_PERIOD = 5 * FRAME_RATE
-STEP_LOG = re.compile(rb"Step #(\d+(?:\.\d+)?)")
+# How often the drivers' speed factors move (simulated seconds) and the progress is reported.
+DRIFT_PERIOD_S = 1.0
 
 TRACK_COLUMNS = [
     "id",
@@ -123,8 +123,14 @@ def simulate(
     statistics = workdir / "statistics.xml"
     area = workdir / "recorded_area.add.xml"
     _write_recorded_area(area, layout)
-    command = _sumo_command(config, net, routes, area, fcd, collisions, statistics, end_time)
-    _run_with_progress(command, end_time, workdir / "sumo.log", progress)
+    command = _sumo_command(config, net, routes, area, fcd, collisions, statistics, end_time, workdir / "sumo.log")
+    drift = SpeedFactorDrift(
+        dict(zip(demand["sumo_id"], demand["speed_factor"])),
+        dict(zip(demand["sumo_id"], demand["class"].map(DRIFT))),
+        np.random.default_rng([config.seed, 2]),
+        DRIFT_PERIOD_S,
+    )
+    _run(command, end_time, drift, workdir / "sumo.log", progress)
     stats = ET.parse(statistics).getroot()
     inserted = int(stats.find("vehicles").attrib["inserted"])
 
@@ -181,6 +187,7 @@ def _sumo_command(
     collisions: Path,
     statistics: Path,
     end_time: float,
+    log: Path,
 ) -> list[str]:
     return [
         str(_sumo_binary("sumo")),
@@ -218,43 +225,44 @@ def _sumo_command(
         # Of the warm-up only the smoothing's history is needed.
         "--device.fcd.begin",
         f"{max(0.0, config.warmup_s - SMOOTHING_REACH_S - 1):.2f}",
-        "--step-log.period",
-        str(STEP_LOG_PERIOD),
+        "--log",
+        str(log),
+        "--no-step-log",
         "--no-warnings",
         "--xml-validation",
         "never",
     ]
 
 
-def _run_with_progress(
+def _run(
     command: list[str],
     end_time: float,
+    drift: SpeedFactorDrift,
     log_path: Path,
     progress: Callable[[float], None] | None,
 ) -> None:
-    """Run SUMO, reporting the simulated share from its ``Step #t`` log lines."""
-    done = 0.0
-    with (
-        log_path.open("wb") as log,
-        subprocess.Popen(command, stdout=subprocess.PIPE, stderr=log, env=os.environ) as proc,
-    ):
-        pending = b""
-        while chunk := proc.stdout.read1(1 << 16):
-            # Step log lines are separated by carriage returns; keep the last,
-            # possibly incomplete, piece for the next chunk.
-            *lines, pending = re.split(rb"[\r\n]", pending + chunk)
-            for line in lines:
-                match = STEP_LOG.match(line.strip())
-                if match and progress is not None:
-                    fraction = min(float(match.group(1)) / end_time, 1.0)
-                    if fraction > done:
-                        done = fraction
-                        progress(done)
-    if proc.returncode != 0:
-        tail = log_path.read_text(errors="replace")[-2000:]
-        raise RuntimeError(f"sumo exited with status {proc.returncode}:\n{tail}")
-    if progress is not None and done < 1.0:
-        progress(1.0)
+    """Run SUMO in this process (libsumo), moving the drivers' speed factors every DRIFT_PERIOD_S."""
+    # libsumo prints a warning on import when pyarrow's version differs from the one its
+    # bundled (renamed) libarrow was built with; that copy only writes the parquet FCD.
+    with contextlib.redirect_stdout(io.StringIO()):
+        import libsumo
+
+    period = round(DRIFT_PERIOD_S * FRAME_RATE)
+    total = round(end_time * FRAME_RATE)  # SUMO's own run (--end) steps while time < end_time
+    try:
+        libsumo.start(command)
+        try:
+            for done in range(0, total, period):
+                for vid, factor in drift.update(list(libsumo.vehicle.getIDList())):
+                    libsumo.vehicle.setSpeedFactor(vid, factor)
+                libsumo.simulationStep(min(done + period, total) / FRAME_RATE)
+                if progress is not None:
+                    progress(min(done + period, total) / total)
+        finally:
+            libsumo.close()
+    except libsumo.TraCIException as error:
+        tail = log_path.read_text(errors="replace")[-2000:] if log_path.exists() else ""
+        raise RuntimeError(f"sumo failed: {error}\n{tail}") from error
 
 
 def _tracks_from_fcd(fcd_path: Path, demand: pd.DataFrame, layout: RoadLayout, config: SimConfig) -> pd.DataFrame:
