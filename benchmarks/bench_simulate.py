@@ -2,12 +2,12 @@
 
     python benchmarks/bench_simulate.py
 
-Prints the wall time and peak memory (this process and its children: SUMO and the
-worker) for one 15-minute free-flow recording, then the wall time of two 15-minute
+Prints the wall time and peak memory (this process and its children: the worker, which
+runs SUMO in-process through libsumo) for one 15-minute free-flow recording, then the wall time of two 15-minute
 recordings with one worker and with two, to show `--recordings N` using both cores, and
 of one 15-minute congested recording (the slowest profile: most vehicles on the road),
-and where that recording's time goes: SUMO's own run (from its statistics) against the
-rest of `simulate` (network, demand, reading the floating-car data, smoothing) and
+and where that recording's time goes: SUMO's own run (from its statistics; it includes
+the speed-factor updates between its steps) against the rest of `simulate` (network, demand, reading the floating-car data, smoothing) and
 building and writing the highD files.
 """
 
@@ -62,7 +62,7 @@ def main() -> None:
     work = Path(tempfile.mkdtemp(prefix="granp-bench-sim-"))
     try:
         dt = run(work / "one", 1, 1)
-        # Peak resident memory of the largest child process (the worker or SUMO), in MB.
+        # Peak resident memory of the largest child process (the worker, SUMO inside it), in MB.
         peak = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024
         rows = sum(1 for _ in (work / "one" / "01_tracks.csv").open()) - 1
         print(f"one 15-minute recording (3000 veh/h per direction): {dt:.1f} s, {rows} rows, peak memory {peak:.0f} MB")
