@@ -24,9 +24,12 @@ FRAME_RATE = 25
 LATERAL_SMOOTHING_S = 0.8
 # SUMO keeps a car exactly on its lane's centre line; real drivers wander within the
 # lane. A slow random lateral offset (Gaussian-filtered noise, before the smoothing)
-# makes lane keeping as imperfectly predictable as in highD.
+# makes lane keeping as imperfectly predictable as in highD. A time scale of 1.5 s instead
+# of 1.0 s brought the lateral constant-velocity RMSE at 1 s to highD's (0.057 / 0.055 m
+# instead of 0.07 / 0.06, test split of four 10-minute `mixed` recordings, seeds 0 / 1;
+# at 5 s 0.71 / 0.72 m instead of 0.75 / 0.76, highD 0.05 and 0.70).
 WANDER_SD_M = 0.15
-WANDER_TIME_S = 1.0
+WANDER_TIME_S = 1.5
 # scipy's Gaussian kernel reaches 4 sigma: keep that much history on both sides
 # of the recorded window (in time and, at up to 60 m/s, in space).
 SMOOTHING_REACH_S = 4 * LATERAL_SMOOTHING_S
