@@ -125,7 +125,7 @@ def test_loss_decreases_on_a_tiny_batch(tiny_prepared):
     opt = torch.optim.Adam(model.parameters(), lr=3e-3)
     losses = []
     for _ in range(60):
-        pred, post, prior = model.training_forward(ctx, tgt)
+        pred, post, prior, _ = model.training_forward(ctx, tgt)
         out = elbo_loss(pred, tgt["fut"], post, prior)
         opt.zero_grad()
         out["loss"].backward()

@@ -358,6 +358,31 @@ def test_attention_by_scene_equals_attention_per_target(tiny_prepared, context):
         torch.testing.assert_close(model.predict(batch).mean, model.predict(per_target).mean, atol=1e-4, rtol=1e-5)
 
 
+@pytest.mark.parametrize("context", ["scene", "paper"])
+def test_prior_nll_term_is_the_nll_of_the_prediction_evaluation_makes(tiny_prepared, context):
+    """With prior_nll_weight w the loss is the ELBO plus w times the NLL of the prediction with z at the
+    mean of q(z | C), which for a scene batch is exactly what model.predict gives."""
+    from granp.errors import GranpError
+
+    data = PreparedData(tiny_prepared)
+    losses = {}
+    for w in (0.0, 2.0):
+        torch.manual_seed(0)
+        model = _tiny_model(data, context=context, prior_nll_weight=w)
+        batch = next(iter(model.make_loader(data.split("train"), 48, training=True, seed=0)))
+        torch.manual_seed(1)  # the same z ~ q(z | C u T) draw for both weights
+        losses[w] = model.training_loss(batch, 0)
+    assert "nll_prior_nats" not in losses[0.0]
+    nll = losses[2.0]["nll_prior_nats"]
+    torch.testing.assert_close(losses[2.0]["loss"], losses[0.0]["loss"] + 2.0 * nll)
+    torch.testing.assert_close(losses[2.0]["nll_nats"], losses[0.0]["nll_nats"])
+    if context == "scene":
+        expected = model.predict(batch).nll(batch["fut"]).sum(-1).mean()
+        torch.testing.assert_close(nll.detach(), expected)
+    with pytest.raises(GranpError, match="prior_nll_weight"):
+        GranpOptions(prior_nll_weight=-1.0)
+
+
 def test_spread_from_h_z_keeps_r_out_of_the_spread(tiny_prepared):
     from granp.errors import GranpError
     from granp.models.decoder import GaussianDecoder

@@ -69,6 +69,10 @@ class GranpOptions:
     eval_context_size: int = 256  # fixed context set from the training split for validation and evaluation
     z_samples: int = 8  # z samples for the sample-averaged NLL at evaluation
     kl_weight: float = 1.0
+    # Weight of a second NLL term: the prediction with z at the mean of q(z | C), the one evaluation makes.
+    # The ELBO alone fits the decoder with z ~ q(z | C u T), which has seen the targets' futures, so with an
+    # informative latent path (KL of nats per scene) its spread is too narrow once those futures are unknown.
+    prior_nll_weight: float = 0.0
     context: str = "scene"  # paper | scene | similar (see the module docstring); scene won on validation
     scene_window_s: float = 10.0  # scene: reference steps of the windows reach this far back from t
     scene_ref_every_s: float = 2.0  # scene: spacing of the reference steps
@@ -96,6 +100,7 @@ class GranpOptions:
                  "scene_targets", "similar_k", "similar_bank")  # fmt: skip
         positive(self, "sigma_floor", "z_sigma_min", "scene_window_s", "scene_ref_every_s", "scene_range_m")
         require(self, "kl_weight", self.kl_weight >= 0, "0 or positive")
+        require(self, "prior_nll_weight", self.prior_nll_weight >= 0, "0 or positive")
         require(self, "heads", self.hidden % self.heads == 0, f"a divisor of hidden ({self.hidden})")
         check_decoding(self.decoding)
         require(self, "spread_from", self.spread_from in SPREAD_FROM, f"one of {', '.join(SPREAD_FROM)}")
@@ -193,9 +198,11 @@ class GRANP(TrajectoryModel):
         context, target = self.split_training_batch(batch)
         if not len(context["hist"]) or not len(target["hist"]):
             return None  # every context pair shares a vehicle with a target (few vehicles): nothing to learn from
-        pred, posterior, prior = self.training_forward(context, target)
+        pred, posterior, prior, pred_prior = self.training_forward(context, target)
         out = elbo_loss(pred, target["fut"], posterior, prior, self.options.kl_weight)
-        return {"loss": out["loss"], "nll_nats": out["nll"], "kl_nats": out["kl"]}
+        return self._with_prior_nll(
+            {"loss": out["loss"], "nll_nats": out["nll"], "kl_nats": out["kl"]}, pred_prior, target
+        )
 
     def split_training_batch(self, batch: dict) -> tuple[dict, dict]:
         """Paper context: the batch's first `context_size` samples are the context, the rest the targets;
@@ -206,10 +213,22 @@ class GRANP(TrajectoryModel):
         return {k: v[:m][keep] for k, v in batch.items()}, {k: v[m:] for k, v in batch.items()}
 
     def scene_training_loss(self, batch: dict) -> dict:
-        pred, posterior, prior = self.scene_training_forward(batch)
+        pred, posterior, prior, pred_prior = self.scene_training_forward(batch)
         out = elbo_loss(pred, batch["fut"], posterior, prior, self.options.kl_weight)
         n_scenes = len(batch["scene_key"])
-        return {"loss": out["loss"], "nll_nats": out["nll"], "kl_nats": out["kl"] / n_scenes, "scenes": float(n_scenes)}
+        losses = {
+            "loss": out["loss"],
+            "nll_nats": out["nll"],
+            "kl_nats": out["kl"] / n_scenes,
+            "scenes": float(n_scenes),
+        }
+        return self._with_prior_nll(losses, pred_prior, batch)
+
+    def _with_prior_nll(self, losses: dict, pred_prior: BivariateGaussian | None, target: dict) -> dict:
+        if pred_prior is None:
+            return losses
+        nll = pred_prior.nll(target["fut"]).sum(-1).mean()
+        return {**losses, "loss": losses["loss"] + self.options.prior_nll_weight * nll, "nll_prior_nats": nll}
 
     def set_context(self, context: dict) -> None:
         """Paper context: replace the stored set."""
@@ -313,7 +332,8 @@ class GRANP(TrajectoryModel):
         return r[:, None]
 
     def scene_training_forward(self, batch: dict):
-        """Prediction with z ~ q(z | C u T) per scene, the posterior and the prior, for the ELBO."""
+        """Prediction with z ~ q(z | C u T) per scene, the posterior and the prior, for the ELBO, and (with
+        prior_nll_weight) the prediction with z at the mean of the prior."""
         rep = self.encode_scene(batch)
         h = self.embed(batch)
         full = torch.ones(batch["fut"].shape[:2], dtype=torch.bool, device=h.device)
@@ -321,18 +341,24 @@ class GRANP(TrajectoryModel):
         posterior = self.scene_latent(
             [(rep.e_latent, rep.valid.nonzero()[:, 0]), (targets, batch["scene"])], len(rep.valid)
         )
-        z = posterior.rsample()[batch["scene"]]
-        return self.decode_r(batch, h, self.scene_r(batch, h, rep), z), posterior, rep.prior
+        scene = batch["scene"]
+        r = self.scene_r(batch, h, rep)
+        pred = self.decode_r(batch, h, r, posterior.rsample()[scene])
+        pred_prior = self.decode_r(batch, h, r, rep.prior.mean[scene]) if self.options.prior_nll_weight else None
+        return pred, posterior, rep.prior, pred_prior
 
     # -- use ------------------------------------------------------------------------------
     def training_forward(self, context: dict, target: dict):
-        """Prediction with z ~ q(z | C u T), the posterior and the prior, for the ELBO."""
+        """Prediction with z ~ q(z | C u T), the posterior and the prior, for the ELBO, and (with
+        prior_nll_weight) the prediction with z at the mean of the prior."""
         ctx = self.encode_context(context)
         h = self.embed(target)
         y = self.normalised_future(target)
         posterior = self.latent(torch.cat([ctx.h, h]), torch.cat([ctx.y, y]))
-        pred = self.decode(target, h, ctx, posterior.rsample())
-        return pred, posterior, ctx.prior
+        r = self.deterministic(h, ctx.h, ctx.r)
+        pred = self.decode_r(target, h, r, posterior.rsample())
+        pred_prior = self.decode_r(target, h, r, ctx.prior.mean) if self.options.prior_nll_weight else None
+        return pred, posterior, ctx.prior, pred_prior
 
     @torch.no_grad()
     def graph_attention(self, batch: dict) -> torch.Tensor:
