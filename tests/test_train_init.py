@@ -93,3 +93,16 @@ def test_init_of_a_missing_checkpoint_is_one_line(tiny_prepared, tmp_path, capsy
     assert main(argv) == 2
     assert "checkpoint not found" in capsys.readouterr().err
     assert not (tmp_path / "r").exists()
+
+
+def test_init_takes_the_runs_loss_weights_and_the_checkpoints_architecture(tiny_run):
+    from granp.config import TrainConfig
+    from granp.training.init import init_config
+
+    init = tiny_run["out"] / "checkpoints" / "best.ckpt"
+    saved = read_checkpoint(init)["hyper_parameters"]["config"]["options"]
+    cfg = init_config(TrainConfig(model="granp", options={"prior_nll_weight": 1.0, "kl_weight": 0.5}), init)
+    assert cfg.options["prior_nll_weight"] == 1.0 and cfg.options["kl_weight"] == 0.5
+    assert {k: cfg.options[k] for k in ("hidden", "heads", "context")} == {
+        k: saved[k] for k in ("hidden", "heads", "context")
+    }

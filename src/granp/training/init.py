@@ -17,7 +17,8 @@ at the new data's size, and its stored context set, which must come from the dat
 the model is used on and from the training split only). The optimiser starts
 fresh (Adam's moments belong to the old loss surface) at the run's learning rate,
 and epochs count from 0. Training options (lr, batch size, budget, seed) are this
-run's.
+run's, and so are the weights of the loss's terms (RUN_OPTIONS): they shape how the
+weights move from here, not what they are.
 """
 
 from __future__ import annotations
@@ -30,6 +31,8 @@ from granp.datasets.protocol import Protocol
 from granp.errors import GranpError
 from granp.runs import read_checkpoint
 
+RUN_OPTIONS = ("kl_weight", "prior_nll_weight")
+
 
 def init_config(cfg: TrainConfig, ckpt_path: str | Path) -> TrainConfig:
     """`cfg` with the checkpoint's model and options, and the checkpoint recorded as `init`."""
@@ -38,14 +41,15 @@ def init_config(cfg: TrainConfig, ckpt_path: str | Path) -> TrainConfig:
         raise GranpError(f"{ckpt_path}: a {hp['model']} checkpoint; --init cannot start a {cfg.model} model from it")
     default = TrainConfig(model=cfg.model).options
     asked = {k: v for k, v in cfg.options.items() if v != default.get(k)}
-    clash = {k: v for k, v in asked.items() if hp["options"].get(k) != v}
+    clash = {k: v for k, v in asked.items() if hp["options"].get(k) != v and k not in RUN_OPTIONS}
     if clash:
         k = sorted(clash)[0]
         raise GranpError(
             f"{ckpt_path}: the checkpoint has {k}={hp['options'].get(k)}, the config asks for {k}={clash[k]}; "
             "--init keeps the checkpoint's model options"
         )
-    values = {**cfg.to_dict(), "options": hp["options"], "init": str(Path(ckpt_path).resolve())}
+    options = {**hp["options"], **{k: cfg.options[k] for k in RUN_OPTIONS if k in cfg.options}}
+    values = {**cfg.to_dict(), "options": options, "init": str(Path(ckpt_path).resolve())}
     return TrainConfig(**values)
 
 
