@@ -12,7 +12,8 @@ nlslstm:
   options: {pretrain_epochs: 0}
 pip:
   options: {pretrain_epochs: 0}
-# The table was run before GRANP's defaults became spread_from: h_z and scene_range_m: 100
-# (README "Shipped checkpoint"); these pin the options it was run with, so the command reproduces it.
+# The table was run before GRANP's defaults became spread_from: h_z, scene_range_m: 100 and
+# prior_nll_weight: 1 (README "Shipped checkpoint"); these pin the options it was run with, so the
+# command reproduces it.
 granp:
-  options: {spread_from: all, scene_range_m: 300}
+  options: {spread_from: all, scene_range_m: 300, prior_nll_weight: 0.0}

@@ -407,14 +407,16 @@ def test_spread_from_h_z_keeps_r_out_of_the_spread(tiny_prepared):
 
 
 def test_a_checkpoint_saved_before_a_default_changed_loads_with_the_value_it_used(tiny_prepared):
-    """spread_from and scene_range_m changed default (h_z, 100); options saved without them meant all, 300."""
+    """spread_from, scene_range_m and prior_nll_weight changed default (h_z, 100, 1); options saved without
+    them meant all, 300, 0 (the ELBO alone)."""
     from granp.config import TrainConfig
     from granp.training.lit_model import LitModel
 
     data = PreparedData(tiny_prepared)
     cfg = TrainConfig(options={"hidden": 16, "heads": 2, "context": "scene"}).to_dict()
-    old = {**cfg, "options": {k: v for k, v in cfg["options"].items() if k not in ("spread_from", "scene_range_m")}}
+    changed = ("spread_from", "scene_range_m", "prior_nll_weight")
+    old = {**cfg, "options": {k: v for k, v in cfg["options"].items() if k not in changed}}
     new_model, old_model = (LitModel(c, data.stats, data.protocol.to_dict()).model for c in (cfg, old))
-    assert (new_model.options.spread_from, new_model.options.scene_range_m) == ("h_z", 100.0)
-    assert (old_model.options.spread_from, old_model.options.scene_range_m) == ("all", 300.0)
+    assert [getattr(new_model.options, k) for k in changed] == ["h_z", 100.0, 1.0]
+    assert [getattr(old_model.options, k) for k in changed] == ["all", 300.0, 0.0]
     assert old_model.decoder.spread_net is None and new_model.decoder.spread_net is not None

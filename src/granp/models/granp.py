@@ -72,7 +72,7 @@ class GranpOptions:
     # Weight of a second NLL term: the prediction with z at the mean of q(z | C), the one evaluation makes.
     # The ELBO alone fits the decoder with z ~ q(z | C u T), which has seen the targets' futures, so with an
     # informative latent path (KL of nats per scene) its spread is too narrow once those futures are unknown.
-    prior_nll_weight: float = 0.0
+    prior_nll_weight: float = 1.0  # 1.0 won on validation (README "Training for the prediction evaluation makes")
     context: str = "scene"  # paper | scene | similar (see the module docstring); scene won on validation
     scene_window_s: float = 10.0  # scene: reference steps of the windows reach this far back from t
     scene_ref_every_s: float = 2.0  # scene: spacing of the reference steps
@@ -110,7 +110,7 @@ class GranpOptions:
     # Options whose default changed (spread_from h_z and scene_range_m 100 won on validation, README "Shipped
     # checkpoint"), with the value a checkpoint saved before meant: its options list every value then in use,
     # so one that lacks a key was saved before the key existed and used this value
-    SAVED_BEFORE = {"spread_from": "all", "scene_range_m": 300.0}
+    SAVED_BEFORE = {"spread_from": "all", "scene_range_m": 300.0, "prior_nll_weight": 0.0}
 
     @staticmethod
     def upgrade(values: dict) -> dict:

@@ -20,6 +20,7 @@ class GranpPaperOptions(GranpOptions):
     decoding: str = "absolute_per_step"
     context: str = "paper"
     spread_from: str = "all"  # the paper's decoder reads [r*, H, z] for the mean and the spread
+    prior_nll_weight: float = 0.0  # the paper trains on the ELBO alone
 
 
 class GRANPPaper(GRANP):
