@@ -198,11 +198,7 @@ class GRANP(TrajectoryModel):
         context, target = self.split_training_batch(batch)
         if not len(context["hist"]) or not len(target["hist"]):
             return None  # every context pair shares a vehicle with a target (few vehicles): nothing to learn from
-        pred, posterior, prior, pred_prior = self.training_forward(context, target)
-        out = elbo_loss(pred, target["fut"], posterior, prior, self.options.kl_weight)
-        return self._with_prior_nll(
-            {"loss": out["loss"], "nll_nats": out["nll"], "kl_nats": out["kl"]}, pred_prior, target
-        )
+        return self._loss(target["fut"], *self.training_forward(context, target))
 
     def split_training_batch(self, batch: dict) -> tuple[dict, dict]:
         """Paper context: the batch's first `context_size` samples are the context, the rest the targets;
@@ -213,22 +209,16 @@ class GRANP(TrajectoryModel):
         return {k: v[:m][keep] for k, v in batch.items()}, {k: v[m:] for k, v in batch.items()}
 
     def scene_training_loss(self, batch: dict) -> dict:
-        pred, posterior, prior, pred_prior = self.scene_training_forward(batch)
-        out = elbo_loss(pred, batch["fut"], posterior, prior, self.options.kl_weight)
         n_scenes = len(batch["scene_key"])
-        losses = {
-            "loss": out["loss"],
-            "nll_nats": out["nll"],
-            "kl_nats": out["kl"] / n_scenes,
-            "scenes": float(n_scenes),
-        }
-        return self._with_prior_nll(losses, pred_prior, batch)
+        losses = self._loss(batch["fut"], *self.scene_training_forward(batch), n_scenes=n_scenes)
+        return {**losses, "scenes": float(n_scenes)}
 
-    def _with_prior_nll(self, losses: dict, pred_prior: BivariateGaussian | None, target: dict) -> dict:
-        if pred_prior is None:
-            return losses
-        nll = pred_prior.nll(target["fut"]).sum(-1).mean()
-        return {**losses, "loss": losses["loss"] + self.options.prior_nll_weight * nll, "nll_prior_nats": nll}
+    def _loss(self, fut, pred, posterior, prior, pred_prior, n_scenes: int = 1) -> dict:
+        """The training loss and what is logged of it: the KL per scene (paper context: one set)."""
+        o = self.options
+        out = elbo_loss(pred, fut, posterior, prior, o.kl_weight, pred_prior, o.prior_nll_weight)
+        losses = {"loss": out["loss"], "nll_nats": out["nll"], "kl_nats": out["kl"] / n_scenes}
+        return {**losses, "nll_prior_nats": out["nll_prior"]} if "nll_prior" in out else losses
 
     def set_context(self, context: dict) -> None:
         """Paper context: replace the stored set."""
@@ -279,9 +269,6 @@ class GRANP(TrajectoryModel):
         h = self.embed(context)
         y = self.normalised_future(context)
         return ContextRepresentation(h, self.deterministic.encode(h, y), y, self.latent(h, y))
-
-    def decode(self, batch: dict, h: torch.Tensor, ctx: ContextRepresentation, z: torch.Tensor) -> BivariateGaussian:
-        return self.decode_r(batch, h, self.deterministic(h, ctx.h, ctx.r), z)
 
     def decode_r(self, batch: dict, h: torch.Tensor, r: torch.Tensor, z: torch.Tensor) -> BivariateGaussian:
         if self.ablation == "deterministic":
