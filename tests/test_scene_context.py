@@ -281,7 +281,10 @@ def test_scene_model_through_the_commands(tiny_prepared, tmp_path):
     assert main(["ablate", "--ckpt", str(ckpt), "--data", str(tiny_prepared), "--out", str(tmp_path / "abl")]) == 0
     table = json.loads((tmp_path / "abl" / "ablation.json").read_text())
     assert [e["ablation"] for e in table["evaluations"]] == [None, "deterministic", "latent", "context"]
-    assert "| context |" in (tmp_path / "abl" / "ablation.md").read_text()
+    md = (tmp_path / "abl" / "ablation.md").read_text()
+    assert "| context |" in md and "| ablation | lane keep | lane change |" in md
+    keep = [e["by_maneuver"]["lane_keep"]["nll_nats_m"][-1] for e in table["evaluations"]]
+    assert f"| latent | {keep[2] - keep[0]:+.3f} |" in md  # the cost on the lane-keeping samples
     # The API builds the scene context from the recording's own past.
     from granp.api import Predictor
     from granp.datasets.highd import read_recording

@@ -22,6 +22,8 @@ from granp.models.cv import cv_extrapolation
 from granp.models.granp import ABLATIONS
 from granp.runs import load_checkpoint
 
+MANEUVERS = ("lane_keep", "lane_change")  # the groups of TrajectoryMetrics' by_maneuver
+
 
 def run_ablation(
     ckpt: str | Path, data: str | Path, out: str | Path, split: str = "test", seed: int = 0, log=print
@@ -43,7 +45,8 @@ def run_ablation(
 
 
 def format_ablation(result: dict) -> str:
-    """Markdown: NLL per horizon, the NLL cost of each ablation at 5 s, RMSE and coverage at 5 s."""
+    """Markdown: NLL per horizon, the NLL cost of each ablation at 5 s (on all samples and by manoeuvre),
+    RMSE and coverage at 5 s, and how the spread follows the context's error."""
     rows = result["evaluations"]
     full = rows[0]
     head = (
@@ -64,6 +67,19 @@ def format_ablation(result: dict) -> str:
         lines.append(
             f"| {r['ablation'] or 'none'} | {nll} | {cost:+.3f} | {r['rmse_m'][-1]:.3f} | {r['coverage95'][-1]:.3f} |"
         )
+    # The mean NLL at 5 s is dominated by the few samples a Gaussian per step fits worst (lane changes,
+    # ~10 nats against ~1.5): the cost per manoeuvre (grouped by the ground truth, never an input) says
+    # whether a part earns its place on most samples and loses it on those, or the other way round.
+    lines += ["", "NLL cost at 5 s by the future's manoeuvre:", "",
+              "| ablation | lane keep | lane change |", "|---|---|---|"]  # fmt: skip
+    by = [r["by_maneuver"] for r in rows]
+    size = " | ".join(f"{by[0][m]['n_samples']} samples, NLL {by[0][m]['nll_nats_m'][-1]:.3f}" if by[0][m]["n_samples"]
+                      else "no samples" for m in MANEUVERS)  # fmt: skip
+    lines.append(f"| none | {size} |")
+    for r, b in zip(rows[1:], by[1:]):
+        cost = " | ".join(f"{b[m]['nll_nats_m'][-1] - by[0][m]['nll_nats_m'][-1]:+.3f}" if b[m]["n_samples"] else ""
+                          for m in MANEUVERS)  # fmt: skip
+        lines.append(f"| {r['ablation']} | {cost} |")
     a = result["context_adaptation"]
     lines += ["", "Targets by how badly constant velocity did in their scene's context (RMS of the observed 5 s errors of the "
               "scene's windows); predicted spread sqrt(trace cov) and actual RMSE at 5 s, in metres:", "",
