@@ -285,6 +285,9 @@ def test_scene_model_through_the_commands(tiny_prepared, tmp_path):
     assert "| context |" in md and "| ablation | lane keep | lane change |" in md
     keep = [e["by_maneuver"]["lane_keep"]["nll_nats_m"][-1] for e in table["evaluations"]]
     assert f"| latent | {keep[2] - keep[0]:+.3f} |" in md  # the cost on the lane-keeping samples
+    c = table["evaluations"][2]["cost_per_sample_5s"]
+    assert 0 <= c["share_worse"] <= 1 and f"{c['median_nats']:+.3f} | {c['share_worse']:.3f}" in md
+    assert "cost_per_sample_5s" not in table["evaluations"][0]
     # The API builds the scene context from the recording's own past.
     from granp.api import Predictor
     from granp.datasets.highd import read_recording

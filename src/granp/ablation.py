@@ -17,7 +17,7 @@ import torch
 from granp.atomic import atomic_path
 from granp.datasets.prepared import PreparedData
 from granp.evaluate import evaluate
-from granp.metrics.trajectory import HORIZONS_S
+from granp.metrics.trajectory import HORIZONS_S, TrajectoryMetrics
 from granp.models.cv import cv_extrapolation
 from granp.models.granp import ABLATIONS
 from granp.runs import load_checkpoint
@@ -29,10 +29,16 @@ def run_ablation(
     ckpt: str | Path, data: str | Path, out: str | Path, split: str = "test", seed: int = 0, log=print
 ) -> dict:
     out = Path(out)
-    rows = []
+    rows, nll_5s = [], []
+    rate_hz = PreparedData(data).protocol.rate_hz
     for kind in (None, *ABLATIONS):
-        r = evaluate("granp", data, split, ckpt, seed=seed, ablate=kind, calibrate="none")
+        metrics = TrajectoryMetrics(rate_hz)
+        r = evaluate("granp", data, split, ckpt, seed=seed, ablate=kind, calibrate="none", metrics=metrics)
         log(f"{kind or 'none'}: NLL at 5 s {r['nll_nats_m'][-1]:.3f} nats, RMSE at 5 s {r['rmse_m'][-1]:.3f} m")
+        nll_5s.append(metrics.arrays()["nll"][:, -1])  # the same samples in the same order in every row
+        if kind is not None:
+            cost = nll_5s[-1] - nll_5s[0]
+            r["cost_per_sample_5s"] = {"median_nats": float(np.median(cost)), "share_worse": float((cost > 0).mean())}
         rows.append(r)
     result = {"checkpoint": str(ckpt), "data": str(data), "split": split, "context": rows[0]["context"], "evaluations": rows,
               "context_adaptation": context_adaptation(ckpt, data, split)}  # fmt: skip
@@ -52,20 +58,23 @@ def format_ablation(result: dict) -> str:
     head = (
         "| ablation | "
         + " | ".join(f"NLL {h} s" for h in HORIZONS_S)
-        + " | NLL cost at 5 s | RMSE 5 s (m) | coverage95 5 s |"
+        + " | NLL cost at 5 s | median per-sample cost at 5 s | samples worse | RMSE 5 s (m) | coverage95 5 s |"
     )
     lines = [
         f"GRANP (`context: {result['context']}`), {result['split']} split of `{result['data']}` "
         f"({full['n_samples']} samples); NLL in nats (m)",
         "",
         head,
-        "|" + "---|" * (len(HORIZONS_S) + 4),
+        "|" + "---|" * (len(HORIZONS_S) + 6),
     ]
     for r in rows:
         cost = r["nll_nats_m"][-1] - full["nll_nats_m"][-1]
         nll = " | ".join(f"{v:.3f}" for v in r["nll_nats_m"])
+        c = r.get("cost_per_sample_5s")
+        per = f"{c['median_nats']:+.3f} | {c['share_worse']:.3f}" if c else " | "
         lines.append(
-            f"| {r['ablation'] or 'none'} | {nll} | {cost:+.3f} | {r['rmse_m'][-1]:.3f} | {r['coverage95'][-1]:.3f} |"
+            f"| {r['ablation'] or 'none'} | {nll} | {cost:+.3f} | {per} | {r['rmse_m'][-1]:.3f} | "
+            f"{r['coverage95'][-1]:.3f} |"
         )
     # The mean NLL at 5 s is dominated by the few samples a Gaussian per step fits worst (lane changes,
     # ~10 nats against ~1.5): the cost per manoeuvre (grouped by the ground truth, never an input) says

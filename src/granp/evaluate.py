@@ -24,7 +24,8 @@ from granp.runs import load_checkpoint, resolve_device
 def evaluate(model: str, data: str | Path, split: str = "test", ckpt: str | Path | None = None,
              batch_size: int = 512, seed: int = 0, ablate: str | None = None, device: str | None = None,
              progress: bool = False, ego_only: bool = False,
-             calibrate: str = "auto", calibration: OnlineCalibration | None = None) -> dict:  # fmt: skip
+             calibrate: str = "auto", calibration: OnlineCalibration | None = None,
+             metrics: TrajectoryMetrics | None = None) -> dict:  # fmt: skip
     """Metrics of `model` on `split`; `ablate` (GRANP: deterministic, latent or context) knocks out one
     part of the neural process (see GRANP.set_ablation). `device`: where the model runs (auto: cuda
     if this machine has one, else cpu). A model that needs no training (constant velocity) takes no
@@ -33,7 +34,8 @@ def evaluate(model: str, data: str | Path, split: str = "test", ckpt: str | Path
     `calibrate` online: scale each prediction's covariance by the split's own earlier predictions whose
     truth was observed by its time t (granp.online_calibration, with `calibration`'s options, default
     OnlineCalibration()), in a second pass over the split's predictions; auto: online for a model that
-    predicts one Gaussian per step as its likelihood, none for the others; none: the model's own spread."""
+    predicts one Gaussian per step as its likelihood, none for the others; none: the model's own spread.
+    `metrics`: the accumulator to fill (a caller that needs the per-sample figures passes its own)."""
     if calibrate not in CALIBRATIONS:
         raise GranpError(f"--calibrate must be one of {', '.join(CALIBRATIONS)}, not '{calibrate}'")
     cls = model_class(model)  # fails clearly on an unknown name
@@ -45,7 +47,7 @@ def evaluate(model: str, data: str | Path, split: str = "test", ckpt: str | Path
         ds = ego_subset(ds)
     if len(ds) == 0:
         raise GranpError(f"{data}: the {split} split is empty")
-    metrics = TrajectoryMetrics(prepared.protocol.rate_hz)
+    metrics = metrics if metrics is not None else TrajectoryMetrics(prepared.protocol.rate_hz)
     extra: dict = {}
     where = resolve_device(device)
     if not cls.needs_training:
