@@ -32,6 +32,19 @@ def test_mixed_cycle_repeats_and_warmup_knots_shift():
     assert PROFILES["freeflow"].demand_knots(900.0) == ()
 
 
+def test_mixed_wave_zone_repeats_at_the_carriageways_phase():
+    mixed = PROFILES["mixed"]
+    for phase in (0.0, 100.0, 250.0):
+        zone = mixed.zone_speed_knots(600.0, phase)
+        demand = mixed.demand_knots(600.0, phase)
+        # the same cycle starts as the demand's, in m/s of the road's limit (40 m/s)
+        assert len(zone) == len(demand) // 6 * 5 and [t for t, _ in zone] == sorted(t for t, _ in zone)
+        assert {v for _, v in zone} == {40.0, 20.0}
+        slow = [t for t, v in zone if v == 20.0]
+        assert slow[0] == mixed.warmup_s - phase + 100.0 and slow[1] - slow[0] == 25.0
+    assert PROFILES["freeflow"].zone_speed_knots(900.0) == PROFILES["congested"].zone_speed_knots(900.0) == ()
+
+
 def test_phases_are_stratified_over_the_carriageways():
     period = PROFILES["mixed"].period_s
     for seed in (0, 1):

@@ -46,3 +46,17 @@ def test_a_vehicle_keeps_its_state_while_others_come_and_go():
     second = dict(process.update(["a", "b"]))["a"]
     # one update later the deviation keeps exp(-1/20) of itself plus a small innovation
     assert abs((second - 1) - np.exp(-1 / 20) * (first - 1)) < 4 * 0.1 * np.sqrt(1 - np.exp(-2 / 20))
+
+
+def test_lag_follows_the_process_as_a_first_order_filter():
+    lagged = Drift(sd=0.1, tau_s=20.0, lag_s=3.0)
+    direct = SpeedFactorDrift({"a": 1.0}, {"a": CAR}, np.random.default_rng(5), 1.0)
+    behind = SpeedFactorDrift({"a": 1.0}, {"a": lagged}, np.random.default_rng(5), 1.0)
+    x = [dict(direct.update(["a"]))["a"] - 1 for _ in range(200)]  # the same draws, without the lag
+    y = [dict(behind.update(["a"]))["a"] - 1 for _ in range(200)]
+    assert y[0] == x[0]  # a new vehicle starts on the process
+    keep = np.exp(-1 / 3.0)
+    for k in range(1, 200):
+        assert abs(y[k] - (keep * y[k - 1] + (1 - keep) * x[k])) < 1e-12
+    # smoother: its one-second changes are much smaller than the process's
+    assert np.std(np.diff(y)) < 0.6 * np.std(np.diff(x))

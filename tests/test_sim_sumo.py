@@ -134,6 +134,23 @@ def test_other_seed_gives_other_output(dense, tmp_path):
     assert not other.tracks.equals(dense.tracks)
 
 
+def test_wave_zone_slows_its_direction_at_the_window_end(tmp_path):
+    # The upper carriageway's zone falls to 10 m/s at 70 s and stays there; the lower one has none.
+    slowed = ((0.0, 40.0), (60.0, 40.0), (70.0, 10.0))
+    config = SimConfig(minutes=1, seed=2, flow_upper=1800, flow_lower=1800, warmup_s=60, zone_speed_knots_upper=slowed)
+    raw = simulate(config, tmp_path)
+    assert raw.collisions == 0
+    tracks = raw.tracks.merge(raw.vehicles[["id", "drivingDirection"]], on="id")
+    late = tracks[tracks["frame"] > 30 * 25]  # 30 s after the zone slowed
+    speed = late["xVelocity"].abs()
+    upper, lower = late["drivingDirection"] == 1, late["drivingDirection"] == 2
+    # direction 1 drives towards x = 0: its window ends at x = 0, direction 2's at x = 420
+    end_upper, end_lower = upper & (late["x_center"] < 40), lower & (late["x_center"] > 380)
+    start_upper = upper & (late["x_center"] > 380)
+    assert speed[end_upper].mean() < 15.0  # braked towards 10 m/s times the speed factors
+    assert speed[end_lower].mean() > 25.0 and speed[start_upper].mean() > 25.0
+
+
 def test_two_lanes_per_direction(tmp_path):
     raw = simulate(SimConfig(minutes=1, seed=1, lanes_per_direction=2), tmp_path)
     assert set(raw.tracks["laneId"]) == {2, 3, 5, 6}
@@ -150,6 +167,8 @@ def test_two_lanes_per_direction(tmp_path):
         {"seed": -1},
         {"demand_knots_upper": ((100.0, 1.0), (50.0, 1.0))},
         {"demand_knots_lower": ((0.0, -0.5),)},
+        {"zone_speed_knots_upper": ((10.0, 40.0), (5.0, 20.0))},
+        {"zone_speed_knots_lower": ((0.0, 0.0),)},
     ],
 )
 def test_invalid_configs_are_rejected(changes):

@@ -126,6 +126,8 @@ def recording_sim_config(
         lane_drop=profile.lane_drop,
         demand_knots_upper=profile.demand_knots(cfg.minutes * 60, phase[0]),
         demand_knots_lower=profile.demand_knots(cfg.minutes * 60, phase[1]),
+        zone_speed_knots_upper=profile.zone_speed_knots(cfg.minutes * 60, phase[0]),
+        zone_speed_knots_lower=profile.zone_speed_knots(cfg.minutes * 60, phase[1]),
     )
 
 
@@ -179,6 +181,10 @@ def _check_or_write_config(out: Path, cfg: DatasetConfig) -> None:
             "cycle_phase_s": [list(p) for p in recording_phases(cfg)],
             "demand_knots_s_factor": [
                 [[list(k) for k in profile.demand_knots(cfg.minutes * 60, p)] for p in phases]
+                for phases in recording_phases(cfg)
+            ],
+            "zone_speed_knots_s_ms": [
+                [[list(k) for k in profile.zone_speed_knots(cfg.minutes * 60, p)] for p in phases]
                 for phases in recording_phases(cfg)
             ],
         },

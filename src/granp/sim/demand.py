@@ -50,12 +50,16 @@ class Spread:
 # highD's, and a keepRight of 0.5 instead of 1.2 (drivers stay out a while after
 # overtaking) cut lane changes in free flow from 0.138 to 0.106 per vehicle in the
 # window. Lorries keep right strongly and, their desired speeds being close, rarely
-# find an overtaking worthwhile.
+# find an overtaking worthwhile. Cars' comfortable deceleration b is 1.3 m/s^2 (was 2.0):
+# drivers brake for the slow traffic of `mixed`'s waves earlier and softer (IDM brakes
+# towards a lower limit ahead as towards a standing obstacle); with 2.0 the fast drivers
+# braking for them made the >= 80 km/h extrapolation errors too large (constant-velocity
+# RMSE at 5 s of the training splits 7.7 / 8.1 m, seeds 0 / 1, against highD's 5.89).
 CAR_SPREADS = {
     "length": Spread(4.6, 0.4, 3.6, 5.6),
     "width": Spread(1.85, 0.08, 1.6, 2.05),
     "accel": Spread(1.8, 0.4, 1.0, 3.0),
-    "decel": Spread(2.0, 0.4, 1.2, 3.0),
+    "decel": Spread(1.3, 0.3, 0.9, 2.2),
     "tau": Spread(1.0, 0.25, 0.6, 1.8),
     "minGap": Spread(2.5, 0.5, 1.5, 4.0),
     "lcSpeedGain": Spread(0.6, 0.25, 0.1, 1.5),
@@ -91,8 +95,11 @@ TRUCK_DESIRED_SPEED = Spread(84.0, 4.0, 74.0, 92.0)
 # 1 s, >= 80 km/h, 0.40 m against highD's 0.28), 10 % and 20 s left traffic too regular
 # (RMS acceleration 0.34 m/s^2, speed change over 3 s 0.65 m/s, 2 x 5 minutes of `mixed`).
 # Lorries hold their governed speed: with a drift they overtook each other (lane changes
-# per slow lorry 0.17 -> 0.29).
-DRIFT = {"Car": Drift(sd=0.15, tau_s=10.0), "Truck": Drift(sd=0.0, tau_s=10.0)}
+# per slow lorry 0.17 -> 0.29). The desired speed follows the process with a lag of 3 s:
+# drivers change their chosen speed smoothly, and SUMO brings a car down to a desired
+# speed that falls below its speed at once (`mixed`, seed 0: RMSE at 1 s, >= 80 km/h,
+# 0.36-0.37 -> 0.33 m, highD 0.28; `freeflow` lost variation with it, see README).
+DRIFT = {"Car": Drift(sd=0.15, tau_s=10.0, lag_s=3.0), "Truck": Drift(sd=0.0, tau_s=10.0)}
 
 CAR_FOLLOW_MODEL = "IDM"
 VCLASS = {"Car": "passenger", "Truck": "truck"}

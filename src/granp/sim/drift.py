@@ -21,6 +21,9 @@ class Drift:
     sd: float  # stationary standard deviation of factor / mean_factor - 1
     tau_s: float  # mean-reversion time
     clip_sd: float = 2.5  # the relative deviation stays within +-clip_sd * sd
+    # The desired speed follows the process through a first-order lag of this time
+    # constant (0: directly): drivers change their chosen speed smoothly.
+    lag_s: float = 0.0
 
 
 class SpeedFactorDrift:
@@ -39,6 +42,7 @@ class SpeedFactorDrift:
         self.rng = rng
         self.period_s = period_s
         self.deviation: dict[str, float] = {}  # relative deviation of the vehicles seen so far
+        self.followed: dict[str, float] = {}  # the deviation behind the lag, which the factor takes
 
     def update(self, ids: list[str]) -> list[tuple[str, float]]:
         """New speed factors of the vehicles ``ids`` now on the road, one ``period_s`` after the last update."""
@@ -55,5 +59,8 @@ class SpeedFactorDrift:
                 x = keep * x + d.sd * np.sqrt(1 - keep * keep) * z
             x = float(np.clip(x, -d.clip_sd * d.sd, d.clip_sd * d.sd))
             self.deviation[vid] = x
-            out.append((vid, self.mean_factor[vid] * (1 + x)))
+            y = self.followed.get(vid)
+            y = x if y is None or d.lag_s == 0 else y + (x - y) * (1 - np.exp(-self.period_s / d.lag_s))
+            self.followed[vid] = y
+            out.append((vid, self.mean_factor[vid] * (1 + y)))
         return out

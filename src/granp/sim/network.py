@@ -31,12 +31,22 @@ LOWER_EDGE = "lower"
 # of it, showed in the window: 9 % of samples changed lanes instead of 6 %.
 LANE_DROP_AFTER_WINDOW = 500.0
 OUT_SUFFIX = "_out"
+# A section of the whole carriageway right after the window whose speed limit the run
+# lowers for a while (sumo._run, from the profile's schedule): the slow traffic of a
+# wave arriving from further downstream. Drivers brake towards it inside the window and
+# speed up again once it runs free; every lane slows alike. The window's own speeds are
+# never capped.
+ZONE_AFTER_WINDOW = 0.0
+ZONE_LENGTH = 100.0
+ZONE_SUFFIX = "_zone"
+AFTER_ZONE_SUFFIX = "_mid"
 
 
 @dataclass(frozen=True)
 class RoadLayout:
     lanes_per_direction: int
     lane_drop: bool = False
+    wave_zone: bool = False  # a section of variable speed limit downstream of the window (ZONE_LENGTH)
 
     @property
     def upper_markings(self) -> list[float]:
@@ -53,9 +63,25 @@ class RoadLayout:
         return (ROAD_LENGTH - WINDOW_LENGTH) / 2
 
     @property
+    def edges(self) -> dict[int, str]:
+        """First edge of each driving direction (1: upper, 2: lower)."""
+        return {1: UPPER_EDGE, 2: LOWER_EDGE}
+
+    @property
+    def suffixes(self) -> list[str]:
+        """Edge name suffixes of each carriageway's edges in driving order."""
+        return ["", *([ZONE_SUFFIX, AFTER_ZONE_SUFFIX] if self.wave_zone else []), OUT_SUFFIX]
+
+    @property
     def routes(self) -> dict[int, str]:
         """Edges of each driving direction's route (1: upper, 2: lower)."""
-        return {1: f"{UPPER_EDGE} {UPPER_EDGE}{OUT_SUFFIX}", 2: f"{LOWER_EDGE} {LOWER_EDGE}{OUT_SUFFIX}"}
+        return {d: " ".join(edge + s for s in self.suffixes) for d, edge in self.edges.items()}
+
+    def zone_lanes(self, direction: int) -> list[str]:
+        """SUMO lane ids of a driving direction's wave zone (empty without a zone)."""
+        if not self.wave_zone:
+            return []
+        return [f"{self.edges[direction]}{ZONE_SUFFIX}_{i}" for i in range(self.lanes_per_direction)]
 
 
 def build_network(layout: RoadLayout, netconvert: Path, workdir: Path) -> Path:
@@ -71,23 +97,28 @@ def build_network(layout: RoadLayout, netconvert: Path, workdir: Path) -> Path:
     low = layout.lower_markings
     upper_y = -(up[0] + up[-1]) / 2
     lower_y = -(low[0] + low[-1]) / 2
-    upper_join = layout.window_start - LANE_DROP_AFTER_WINDOW
-    lower_join = layout.window_start + WINDOW_LENGTH + LANE_DROP_AFTER_WINDOW
+    # Distance downstream of the window's end of each joint between edges, in driving order.
+    joints = ([ZONE_AFTER_WINDOW, ZONE_AFTER_WINDOW + ZONE_LENGTH] if layout.wave_zone else []) + [
+        LANE_DROP_AFTER_WINDOW
+    ]
     nodes = workdir / "road.nod.xml"
     edges = workdir / "road.edg.xml"
     connections = workdir / "road.con.xml"
     net = workdir / "road.net.xml"
     join_type = "zipper" if layout.lane_drop else "priority"
-    nodes.write_text(
-        "<nodes>\n"
-        f'  <node id="u_start" x="{ROAD_LENGTH}" y="{upper_y}"/>\n'
-        f'  <node id="u_join" x="{upper_join}" y="{upper_y}" type="{join_type}"/>\n'
-        f'  <node id="u_end" x="0" y="{upper_y}"/>\n'
-        f'  <node id="l_start" x="0" y="{lower_y}"/>\n'
-        f'  <node id="l_join" x="{lower_join}" y="{lower_y}" type="{join_type}"/>\n'
-        f'  <node id="l_end" x="{ROAD_LENGTH}" y="{lower_y}"/>\n'
-        "</nodes>\n"
+    upper_x = [layout.window_start - d for d in joints]
+    lower_x = [layout.window_start + WINDOW_LENGTH + d for d in joints]
+    carriageways = (
+        (UPPER_EDGE, "u", upper_y, [ROAD_LENGTH, *upper_x, 0]),
+        (LOWER_EDGE, "l", lower_y, [0, *lower_x, ROAD_LENGTH]),
     )
+    node_lines = []
+    for _, prefix, y, xs in carriageways:
+        names = _node_names(prefix, len(xs))
+        for k, (name, x) in enumerate(zip(names, xs)):
+            kind = f' type="{join_type}"' if k == len(xs) - 2 else ""  # the lane drop's node
+            node_lines.append(f'  <node id="{name}" x="{x}" y="{y}"{kind}/>')
+    nodes.write_text("<nodes>\n" + "\n".join(node_lines) + "\n</nodes>\n")
     n = layout.lanes_per_direction
     edge_attrs = f'numLanes="{n}" speed="{SPEED_LIMIT}" width="{LANE_WIDTH}" spreadType="center"'
     lanes = out_lanes = ""
@@ -98,17 +129,21 @@ def build_network(layout: RoadLayout, netconvert: Path, workdir: Path) -> Path:
         out_lanes = f'<lane index="{n - 1}" disallow="all"/>'
     kept = n - 1 if layout.lane_drop else n
     edge_lines, connection_lines = [], []
-    for edge, start, join, end in (
-        (UPPER_EDGE, "u_start", "u_join", "u_end"),
-        (LOWER_EDGE, "l_start", "l_join", "l_end"),
-    ):
-        edge_lines.append(f'  <edge id="{edge}" from="{start}" to="{join}" {edge_attrs}>{lanes}</edge>')
-        edge_lines.append(f'  <edge id="{edge}{OUT_SUFFIX}" from="{join}" to="{end}" {edge_attrs}>{out_lanes}</edge>')
+    for edge, prefix, _, xs in carriageways:
+        names = _node_names(prefix, len(xs))
+        ids = [edge + s for s in layout.suffixes]
+        for k, edge_id in enumerate(ids):
+            inner = out_lanes if edge_id.endswith(OUT_SUFFIX) else lanes
+            edge_lines.append(
+                f'  <edge id="{edge_id}" from="{names[k]}" to="{names[k + 1]}" {edge_attrs}>{inner}</edge>'
+            )
         # Lane i continues on lane i (netconvert would otherwise shift lanes at a drop).
-        pairs = [(i, i) for i in range(kept)] + ([(n - 1, n - 2)] if layout.lane_drop else [])
-        connection_lines += [
-            f'  <connection from="{edge}" to="{edge}{OUT_SUFFIX}" fromLane="{a}" toLane="{b}"/>' for a, b in pairs
-        ]
+        for a_edge, b_edge in zip(ids, ids[1:]):
+            drop = b_edge.endswith(OUT_SUFFIX) and layout.lane_drop
+            pairs = [(i, i) for i in range(kept if drop else n)] + ([(n - 1, n - 2)] if drop else [])
+            connection_lines += [
+                f'  <connection from="{a_edge}" to="{b_edge}" fromLane="{a}" toLane="{b}"/>' for a, b in pairs
+            ]
     edges.write_text("<edges>\n" + "\n".join(edge_lines) + "\n</edges>\n")
     connections.write_text("<connections>\n" + "\n".join(connection_lines) + "\n</connections>\n")
     subprocess.run(
@@ -132,3 +167,9 @@ def build_network(layout: RoadLayout, netconvert: Path, workdir: Path) -> Path:
         capture_output=True,
     )
     return net
+
+
+def _node_names(prefix: str, count: int) -> list[str]:
+    """Node ids along a carriageway: its start, the joints (the last one the lane drop's "join"), its end."""
+    inner = [f"{prefix}_joint{k}" for k in range(1, count - 2)] + [f"{prefix}_join"]
+    return [f"{prefix}_start", *inner, f"{prefix}_end"]

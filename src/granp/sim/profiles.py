@@ -10,6 +10,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from granp.sim.network import SPEED_LIMIT
+
 
 @dataclass(frozen=True)
 class Profile:
@@ -24,6 +26,9 @@ class Profile:
     # at times >= 0 repeat every `period_s` seconds.
     knots: tuple[tuple[float, float], ...] = ()
     period_s: float | None = None
+    # Speed limit of the wave zone right after the window (network.ZONE_LENGTH) over the
+    # cycle, as a factor on the road's (network.SPEED_LIMIT), like ``knots``; empty is no zone.
+    zone_knots: tuple[tuple[float, float], ...] = ()
     # The two directions of a recording differ a little, as on a real road: each one's
     # base demand is the recording's times a factor drawn from this range.
     direction_skew: tuple[float, float] = (0.85, 1.0)
@@ -34,10 +39,19 @@ class Profile:
         The cycle starts ``phase_s`` seconds before the recording does, so that recordings
         of one call (and the test split, their last vehicles) see it at different phases.
         """
-        if not self.knots:
+        return self._repeat(self.knots, recorded_s, phase_s)
+
+    def zone_speed_knots(self, recorded_s: float, phase_s: float = 0.0) -> tuple[tuple[float, float], ...]:
+        """The wave zone's speed limit (m/s) in SUMO time, repeated and phased as ``demand_knots``."""
+        return tuple((t, f * SPEED_LIMIT) for t, f in self._repeat(self.zone_knots, recorded_s, phase_s))
+
+    def _repeat(
+        self, knots: tuple[tuple[float, float], ...], recorded_s: float, phase_s: float
+    ) -> tuple[tuple[float, float], ...]:
+        if not knots:
             return ()
-        before = [(t, f) for t, f in self.knots if t < 0]
-        cycle = [(t, f) for t, f in self.knots if t >= 0]
+        before = [(t, f) for t, f in knots if t < 0]
+        cycle = [(t, f) for t, f in knots if t >= 0]
         out = list(before)
         start = -phase_s
         while True:
@@ -59,7 +73,15 @@ PROFILES = {
     # from cycle to cycle (at a mean of 0.86 x the end of a recording, its test split, was
     # jammed where its start was calm). The warm-up covers one whole cycle for the same
     # reason: the recorded period starts in the cycle's steady state, not on an empty road.
-    # Whether the merge breaks down at all in a surge stays a matter of chance.
+    # Whether the merge breaks down at all in a surge stays a matter of chance, and with IDM
+    # it did not in the surges of the test splits (brake share 0.0 %). So in every cycle, at
+    # the surge's end, a wave from downstream reaches the window's end: the wave zone's
+    # limit falls to half the road's over 10 s, holds 25 s and recovers over 10 s, every
+    # driver's desired speed there with it (network.ZONE_LENGTH). Drivers brake towards the
+    # slow traffic inside the window and speed up again after it, at every carriageway's own
+    # phase, so that each test split holds its share of such episodes. (Deeper waves, 0.375 x
+    # or 0.25 x, braked too many fast drivers: constant-velocity RMSE at 5 s, >= 80 km/h,
+    # 7.5-8.6 m against highD's 5.89; README "The simulated highway".)
     "mixed": Profile(
         "mixed",
         lane_drop=True,
@@ -67,6 +89,7 @@ PROFILES = {
         warmup_s=300.0,
         knots=((0.0, 0.9), (30.0, 0.9), (60.0, 1.45), (120.0, 1.45), (150.0, 0.4), (300.0, 0.4)),
         period_s=300.0,
+        zone_knots=((0.0, 1.0), (90.0, 1.0), (100.0, 0.5), (125.0, 0.5), (135.0, 1.0)),
     ),
     # A queue built during the warm-up, then demand a little above what the broken-down
     # merge discharges. With IDM the merge carries more than it did with EIDM: 1.5 x in

@@ -68,6 +68,12 @@ class SimConfig:
     # the flow), interpolated linearly and held beyond the ends; empty is constant demand.
     demand_knots_upper: tuple[tuple[float, float], ...] = ()
     demand_knots_lower: tuple[tuple[float, float], ...] = ()
+    # Speed limit over time of the wave zone right after the window per direction
+    # (network.ZONE_LENGTH): (time s from the start of the warm-up, m/s) knots, interpolated
+    # linearly and held beyond the ends, set every DRIFT_PERIOD_S; empty on both is no zone.
+    # Each driver's desired speed there is their speed factor times the limit.
+    zone_speed_knots_upper: tuple[tuple[float, float], ...] = ()
+    zone_speed_knots_lower: tuple[tuple[float, float], ...] = ()
 
     def __post_init__(self) -> None:
         positive(self, "minutes")
@@ -80,6 +86,11 @@ class SimConfig:
             times = [t for t, _ in knots]
             ok = times == sorted(times) and all(f >= 0 for _, f in knots)
             require(self, name, ok, "knots with increasing times and non-negative factors")
+        for name in ("zone_speed_knots_upper", "zone_speed_knots_lower"):
+            knots = getattr(self, name)
+            times = [t for t, _ in knots]
+            ok = times == sorted(times) and all(v > 0 for _, v in knots)
+            require(self, name, ok, "knots with increasing times and positive speeds")
         require(self, "seed", 0 <= self.seed < 2**31, "in [0, 2**31) (SUMO's --seed is a 32-bit int)")
 
     @property
@@ -109,7 +120,8 @@ def simulate(
     """Simulate ``config`` in ``workdir`` (inputs and SUMO outputs stay there)."""
     workdir = Path(workdir)
     workdir.mkdir(parents=True, exist_ok=True)
-    layout = RoadLayout(config.lanes_per_direction, config.lane_drop)
+    zone_knots = {1: config.zone_speed_knots_upper, 2: config.zone_speed_knots_lower}
+    layout = RoadLayout(config.lanes_per_direction, config.lane_drop, wave_zone=any(zone_knots.values()))
     net = build_network(layout, _sumo_binary("netconvert"), workdir)
 
     rng = np.random.default_rng(config.seed)
@@ -133,7 +145,7 @@ def simulate(
         np.random.default_rng([config.seed, 2]),
         DRIFT_PERIOD_S,
     )
-    _run(command, end_time, drift, workdir / "sumo.log", progress)
+    _run(command, end_time, drift, _zone_schedule(layout, zone_knots), workdir / "sumo.log", progress)
     stats = ET.parse(statistics).getroot()
     inserted = int(stats.find("vehicles").attrib["inserted"])
 
@@ -237,14 +249,31 @@ def _sumo_command(
     ]
 
 
+def _zone_schedule(
+    layout: RoadLayout, knots: dict[int, tuple[tuple[float, float], ...]]
+) -> Callable[[float], list[tuple[str, float]]]:
+    """The wave zone's lanes with their speed limit (m/s) at a time (s), for the run's updates."""
+
+    def at(t: float) -> list[tuple[str, float]]:
+        out = []
+        for direction, k in knots.items():
+            if k:
+                times, speeds = zip(*k)
+                out += [(lane, float(np.interp(t, times, speeds))) for lane in layout.zone_lanes(direction)]
+        return out
+
+    return at
+
+
 def _run(
     command: list[str],
     end_time: float,
     drift: SpeedFactorDrift,
+    zone_speeds: Callable[[float], list[tuple[str, float]]],
     log_path: Path,
     progress: Callable[[float], None] | None,
 ) -> None:
-    """Run SUMO in this process (libsumo), moving the drivers' speed factors every DRIFT_PERIOD_S."""
+    """Run SUMO in this process (libsumo), moving the drivers' speed factors and the zone's limit every DRIFT_PERIOD_S."""
     # libsumo prints a warning on import when pyarrow's version differs from the one its
     # bundled (renamed) libarrow was built with; that copy only writes the parquet FCD.
     with contextlib.redirect_stdout(io.StringIO()):
@@ -255,9 +284,14 @@ def _run(
     try:
         libsumo.start(command)
         try:
+            limits: dict[str, float] = {}
             for done in range(0, total, period):
                 for vid, factor in drift.update(list(libsumo.vehicle.getIDList())):
                     libsumo.vehicle.setSpeedFactor(vid, factor)
+                for lane, limit in zone_speeds(done / FRAME_RATE):
+                    if limits.get(lane) != limit:
+                        libsumo.lane.setMaxSpeed(lane, limit)
+                        limits[lane] = limit
                 libsumo.simulationStep(min(done + period, total) / FRAME_RATE)
                 if progress is not None:
                     progress(min(done + period, total) / total)
