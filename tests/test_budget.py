@@ -35,6 +35,17 @@ def test_samples_seen_stop_the_run_and_travel_in_the_checkpoint(tiny_prepared, t
     assert (_used(run)["steps"], _used(run)["samples_seen"]) == (7, 224)
 
 
+def test_a_run_stopped_by_max_steps_inside_an_epoch_is_validated_at_its_last_step(tiny_prepared, tmp_path):
+    run = tmp_path / "run"
+    train(tiny_prepared, run, _cfg(max_steps=3), progress=False)  # an epoch of the tiny set is longer
+    assert _used(run)["stopped_by"] == "max_steps" and _used(run)["epochs"] < 1
+    rows = (run / "logs" / "version_0" / "metrics.csv").read_text().splitlines()
+    header = rows[0].split(",")
+    checks = [r.split(",") for r in rows[1:] if r.split(",")[header.index("val_nll_nats_m")]]
+    assert [int(c[header.index("step")]) for c in checks] == [2]  # once, after the third step (0-based)
+    assert (run / "checkpoints" / "best.ckpt").exists()
+
+
 def test_early_stopping_counts_validation_checks_without_improvement(tiny_prepared, tmp_path):
     # lr 1e-30 leaves the weights as they are: every check after the first brings no improvement.
     cfg = _cfg(lr=1e-30, max_steps=50, patience=2, val_every_n_samples=64)

@@ -55,9 +55,23 @@ class SamplesSeen(Callback):
         self.seen = int(state_dict["seen"])
 
 
+class ValidateAtMaxSteps(Callback):
+    """Lightning ends a run at `max_steps` without validating its last weights (only a requested stop, as
+    SamplesSeen's or the time limit's, is validated), so a run stopped inside an epoch would keep
+    best.ckpt from an earlier check or none. Requesting the stop at that step has it validated."""
+
+    def __init__(self, max_steps: int | None):
+        self.max_steps = max_steps
+
+    def on_train_batch_end(self, trainer, pl_module, outputs, batch, batch_idx):
+        if self.max_steps is not None and trainer.global_step >= self.max_steps:
+            trainer.should_stop = True
+
+
 def budget_callbacks(cfg, model) -> list[Callback]:
-    """SamplesSeen, and EarlyStopping on the model's monitored validation figure when `cfg.patience` is set."""
-    callbacks: list[Callback] = [SamplesSeen(cfg.batch_size, cfg.max_samples)]
+    """SamplesSeen, ValidateAtMaxSteps, and EarlyStopping on the model's monitored validation figure when
+    `cfg.patience` is set."""
+    callbacks: list[Callback] = [SamplesSeen(cfg.batch_size, cfg.max_samples), ValidateAtMaxSteps(cfg.max_steps)]
     if cfg.patience is not None:
         metric, mode = model.monitor  # the validation figure that also selects best.ckpt
         callbacks.append(
