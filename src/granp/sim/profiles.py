@@ -1,9 +1,12 @@
 """Traffic profiles of `granp simulate --profile`: demand over time and the road's bottleneck.
 
-Congestion comes from a real mechanism, never from capped speeds: the median lane is
-closed downstream of the observed window (a lane drop, network.LANE_DROP_AFTER_WINDOW),
+Congestion comes from the road downstream of the observed window, never from speeds
+capped inside it: the median lane is closed (a lane drop, network.LANE_DROP_AFTER_WINDOW),
 and demand above what the merge discharges builds a queue that spills back through
-the window as stop-and-go waves; demand below it lets the queue dissolve.
+the window as stop-and-go waves; demand below it lets the queue dissolve. A profile may
+also send waves from further downstream: the speed limit of a short section right after
+the window (network.ZONE_LENGTH) falls for a while, and drivers in the window brake
+towards the slow traffic ahead.
 """
 
 from __future__ import annotations
