@@ -12,7 +12,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "Run Eclipse SUMO on a two-way highway with highD's layout (a 420 m observed window in "
         "the middle of a 2 km road) and write NN_tracks.csv, NN_tracksMeta.csv, NN_recordingMeta.csv and "
         "NN_highway.png per recording, at 25 Hz. --profile sets the traffic: freeflow (constant demand, no bottleneck), "
-        "mixed (free flow, demand surges that break down at a lane drop downstream of the window, queues and recovery) "
+        "mixed (free flow, demand surges at a lane drop downstream of the window, and in every 5-minute cycle a wave "
+        "from downstream that drivers in the window brake for and recover from) "
         "or congested (a standing queue with stop-and-go waves at the lane drop). Recordings of one call differ in "
         "demand unless --flow fixes it. Recordings already finished in --out are kept on a rerun."
     )
