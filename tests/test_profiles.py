@@ -42,7 +42,9 @@ def test_mixed_wave_zone_repeats_at_the_carriageways_phase():
         assert {v for _, v in zone} == {40.0, 20.0}
         slow = [t for t, v in zone if v == 20.0]
         assert slow[0] == mixed.warmup_s - phase + 100.0 and slow[1] - slow[0] == 25.0
-    assert PROFILES["freeflow"].zone_speed_knots(900.0) == PROFILES["congested"].zone_speed_knots(900.0) == ()
+    assert PROFILES["freeflow"].zone_speed_knots(900.0) == ()
+    # congested's roadworks: the limit held at 0.4 x the road's from the start of the warm-up
+    assert PROFILES["congested"].zone_speed_knots(900.0) == ((PROFILES["congested"].warmup_s, 16.0),)
 
 
 def test_phases_are_stratified_over_the_carriageways():
@@ -96,7 +98,8 @@ def congested(tmp_path_factory):
 
 def test_congested_brakes_without_collisions(congested, tmp_path):
     sim = json.loads((congested / "simulation.json").read_text())
-    assert sim["profile"]["name"] == "congested" and sim["profile"]["lane_drop"] is True
+    assert sim["profile"]["name"] == "congested" and sim["profile"]["lane_drop"] is False
+    assert sim["profile"]["zone_speed_knots_s_ms"] == [[[[300.0, 16.0]], [[300.0, 16.0]]]]
     (rec,) = sim["recordings"]
     assert rec["collisions"] == 0
     assert 0 < rec["inserted_vehicles"] <= rec["requested_vehicles"]

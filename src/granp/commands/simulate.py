@@ -14,7 +14,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "NN_highway.png per recording, at 25 Hz. --profile sets the traffic: freeflow (constant demand, no bottleneck), "
         "mixed (free flow, demand surges at a lane drop downstream of the window, and in every 5-minute cycle a wave "
         "from downstream that drivers in the window brake for and recover from) "
-        "or congested (a standing queue with stop-and-go waves at the lane drop). Recordings of one call differ in "
+        "or congested (a standing queue with waves upstream of roadworks, a section with a lower limit right after the "
+        "window, whose capacity the demand exceeds). Recordings of one call differ in "
         "demand unless --flow fixes it. Recordings already finished in --out are kept on a rerun."
     )
     p.add_argument("--out", required=True, help="output folder")

@@ -54,8 +54,7 @@ def recording_flows(cfg: DatasetConfig) -> list[tuple[float, float]]:
     if cfg.flow is not None:
         return [(cfg.flow, cfg.flow)] * cfg.recordings
     profile = PROFILES[cfg.profile]
-    scale = (cfg.lanes_per_direction - 1) / 2 if profile.lane_drop else 1.0
-    flow_range = np.array(profile.flow_range) * scale
+    flow_range = np.array(profile.flow_range) * profile.demand_scale(cfg.lanes_per_direction)
     base = np.linspace(*flow_range, cfg.recordings) if cfg.recordings > 1 else np.array([np.mean(flow_range)])
     skew = rng.uniform(*profile.direction_skew, size=(cfg.recordings, 2))
     return [(round(float(b * s[0])), round(float(b * s[1]))) for b, s in zip(base, skew)]

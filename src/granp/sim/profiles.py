@@ -4,9 +4,10 @@ Congestion comes from the road downstream of the observed window, never from spe
 capped inside it: the median lane is closed (a lane drop, network.LANE_DROP_AFTER_WINDOW),
 and demand above what the merge discharges builds a queue that spills back through
 the window as stop-and-go waves; demand below it lets the queue dissolve. A profile may
-also send waves from further downstream: the speed limit of a short section right after
-the window (network.ZONE_LENGTH) falls for a while, and drivers in the window brake
-towards the slow traffic ahead.
+also lower the speed limit of a short section right after the window (the wave zone,
+network.ZONE_LENGTH): for a while in `mixed` (a wave from further downstream: drivers in
+the window brake towards the slow traffic ahead), all the time in `congested` (roadworks:
+a bottleneck whose capacity the demand exceeds).
 """
 
 from __future__ import annotations
@@ -35,6 +36,12 @@ class Profile:
     # The two directions of a recording differ a little, as on a real road: each one's
     # base demand is the recording's times a factor drawn from this range.
     direction_skew: tuple[float, float] = (0.85, 1.0)
+
+    def demand_scale(self, lanes_per_direction: int) -> float:
+        """Factor on ``flow_range`` (given for three lanes): demand follows the lanes at the bottleneck."""
+        if self.lane_drop:
+            return (lanes_per_direction - 1) / 2
+        return lanes_per_direction / 3 if self.zone_knots else 1.0
 
     def demand_knots(self, recorded_s: float, phase_s: float = 0.0) -> tuple[tuple[float, float], ...]:
         """Knots in SUMO time (seconds from the start of the warm-up) for a recording of ``recorded_s``.
@@ -94,17 +101,23 @@ PROFILES = {
         period_s=300.0,
         zone_knots=((0.0, 1.0), (90.0, 1.0), (100.0, 0.5), (125.0, 0.5), (135.0, 1.0)),
     ),
-    # A queue built during the warm-up, then demand a little above what the broken-down
-    # merge discharges. With IDM the merge carries more than it did with EIDM: 1.5 x in
-    # the warm-up no longer broke it down, and after 2.0 x a queue held at 1.0 x dissolved
-    # within minutes (5-minute recording: mean car speed 91 km/h) and at 1.1 x thinned
-    # (63 km/h, brake share of the test split 40 %); at 1.2 x it stays (37 km/h, 36 %).
+    # A standing queue from a bottleneck with demand above its capacity: roadworks right
+    # after the window, whose speed limit is 0.4 x the road's all the time (the wave zone,
+    # network.ZONE_LENGTH), every driver's desired speed there with it. IDM drivers at a
+    # lower desired speed pass at a lower flow, so the zone discharges less than the open
+    # road carries, and the queue grows upstream through the window at 20-60 km/h with
+    # waves running upstream. The warm-up's 2.5 x builds it; 2.2 x (of 2000-2200 veh/h,
+    # about 4400-4800 veh/h per direction through the window) keeps it. With the lane drop instead, the zipper merge discharged about
+    # 2500 veh/h, so its queue crawled at 3-13 km/h, where a change of a few km/h is a
+    # 20 % drop: 38 % of samples braked (CS-LSTM's class), 1.1-1.2 x or a drop 150 m after
+    # the window did not change that (README "The simulated highway").
     "congested": Profile(
         "congested",
-        lane_drop=True,
-        flow_range=(1900.0, 2100.0),
+        lane_drop=False,
+        flow_range=(2000.0, 2200.0),
         warmup_s=300.0,
-        knots=((-300.0, 2.0), (-120.0, 2.0), (-60.0, 1.2)),
+        knots=((-300.0, 2.5), (-120.0, 2.5), (-60.0, 2.2)),
+        zone_knots=((0.0, 0.4),),
     ),
 }
 DEFAULT_PROFILE = "mixed"
