@@ -106,3 +106,25 @@ def test_init_takes_the_runs_loss_weights_and_the_checkpoints_architecture(tiny_
     assert {k: cfg.options[k] for k in ("hidden", "heads", "context")} == {
         k: saved[k] for k in ("hidden", "heads", "context")
     }
+
+
+def test_init_from_a_checkpoint_saved_before_an_option_existed_keeps_its_value_then(tiny_run, tmp_path):
+    from granp.config import TrainConfig
+    from granp.models.granp import GranpOptions
+    from granp.training.init import init_config, load_init_weights
+    from granp.training.lit_model import LitModel
+
+    ckpt = read_checkpoint(tiny_run["out"] / "checkpoints" / "best.ckpt")
+    hp = ckpt["hyper_parameters"]
+    assert hp["config"]["options"]["spread_from"] == "h_z"  # today's default: its own spread network
+    # A checkpoint of a model with one network for mean and spread, saved before `spread_from` existed.
+    old = LitModel({**hp["config"], "options": {**hp["config"]["options"], "spread_from": "all"}},
+                   hp["stats"], hp["protocol"])  # fmt: skip
+    del old.hparams["config"]["options"]["spread_from"]
+    path = tmp_path / "old.ckpt"
+    torch.save({"state_dict": old.state_dict(), "hyper_parameters": dict(old.hparams)}, path)
+    cfg = init_config(TrainConfig(model="granp", options={"prior_nll_weight": 1.0}), path)
+    assert cfg.options["spread_from"] == GranpOptions.SAVED_BEFORE["spread_from"] == "all"
+    module = LitModel(cfg.to_dict(), hp["stats"], hp["protocol"])
+    load_init_weights(module, path)  # strict: the architecture is the checkpoint's
+    assert module.model.decoder.spread_net is None
