@@ -17,12 +17,10 @@ import torch
 from granp.atomic import atomic_path
 from granp.datasets.prepared import PreparedData
 from granp.evaluate import evaluate
-from granp.metrics.trajectory import HORIZONS_S, TrajectoryMetrics
+from granp.metrics.trajectory import HORIZONS_S, MANEUVERS, TrajectoryMetrics
 from granp.models.cv import cv_extrapolation
 from granp.models.granp import ABLATIONS
 from granp.runs import load_checkpoint
-
-MANEUVERS = ("lane_keep", "lane_change")  # the groups of TrajectoryMetrics' by_maneuver
 
 
 def run_ablation(

@@ -19,6 +19,7 @@ import torchmetrics
 from granp.datasets.protocol import FT, LAT_KEEP
 
 HORIZONS_S = [1, 2, 3, 4, 5]
+MANEUVERS = ("lane_keep", "lane_change")  # the groups of `by_maneuver`, by the truth's lateral manoeuvre
 NATS_M_TO_FT = 2 * math.log(1 / FT)  # NLL_ft = NLL_m + 2 ln(1 / 0.3048)
 
 
@@ -81,7 +82,7 @@ class TrajectoryMetrics(SampleStates):
         out["agent"] = {**_summary(*per_agent), "n_agents": int(groups.max() + 1)}
         out["by_maneuver"] = {
             name: _summary(sq[sel], nll[sel], inside[sel])
-            for name, sel in (("lane_keep", lat == LAT_KEEP), ("lane_change", lat != LAT_KEEP))
+            for name, sel in zip(MANEUVERS, (lat == LAT_KEEP, lat != LAT_KEEP))
         }
         return out
 

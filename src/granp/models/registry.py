@@ -38,6 +38,13 @@ def model_class(name: str):
     return models[name]
 
 
+def saved_options(name: str, values: dict) -> dict:
+    """A checkpoint's (or a saved config's) options: those it lists, and every option added since at the
+    value it then had (the Options class's SAVED_BEFORE), not today's default. A training config lists
+    every option (TrainConfig resolves them), so this leaves it as it is."""
+    return {**getattr(model_class(name).Options, "SAVED_BEFORE", {}), **values}
+
+
 def model_options(name: str, values: dict):
     cls = model_class(name).Options
     try:

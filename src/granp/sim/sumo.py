@@ -81,16 +81,13 @@ class SimConfig:
         for name in ("flow_upper", "flow_lower", "warmup_s"):
             require(self, name, getattr(self, name) >= 0, "non-negative")
         require(self, "truck_share", 0.0 <= self.truck_share <= 1.0, "in [0, 1]")
-        for name in ("demand_knots_upper", "demand_knots_lower"):
-            knots = getattr(self, name)
-            times = [t for t, _ in knots]
-            ok = times == sorted(times) and all(f >= 0 for _, f in knots)
-            require(self, name, ok, "knots with increasing times and non-negative factors")
-        for name in ("zone_speed_knots_upper", "zone_speed_knots_lower"):
-            knots = getattr(self, name)
-            times = [t for t, _ in knots]
-            ok = times == sorted(times) and all(v > 0 for _, v in knots)
-            require(self, name, ok, "knots with increasing times and positive speeds")
+        for kind, valid, what in (("demand", lambda f: f >= 0, "non-negative factors"),
+                                  ("zone_speed", lambda v: v > 0, "positive speeds")):  # fmt: skip
+            for name in (f"{kind}_knots_upper", f"{kind}_knots_lower"):
+                knots = getattr(self, name)
+                times = [t for t, _ in knots]
+                ok = times == sorted(times) and all(valid(v) for _, v in knots)
+                require(self, name, ok, f"knots with increasing times and {what}")
         require(self, "seed", 0 <= self.seed < 2**31, "in [0, 2**31) (SUMO's --seed is a 32-bit int)")
 
     @property

@@ -29,7 +29,7 @@ from granp.config import TrainConfig
 from granp.datasets.prepared import check_protocol
 from granp.datasets.protocol import Protocol
 from granp.errors import GranpError
-from granp.models.registry import model_class
+from granp.models.registry import saved_options
 from granp.runs import read_checkpoint
 
 RUN_OPTIONS = ("kl_weight", "prior_nll_weight")
@@ -40,8 +40,7 @@ def init_config(cfg: TrainConfig, ckpt_path: str | Path) -> TrainConfig:
     hp = read_checkpoint(ckpt_path)["hyper_parameters"]["config"]
     if cfg.model != hp["model"]:
         raise GranpError(f"{ckpt_path}: a {hp['model']} checkpoint; --init cannot start a {cfg.model} model from it")
-    # An option added since the checkpoint was saved has the value it then had (as when it is loaded).
-    saved = {**getattr(model_class(cfg.model).Options, "SAVED_BEFORE", {}), **hp["options"]}
+    saved = saved_options(cfg.model, hp["options"])  # as when the checkpoint is loaded
     default = TrainConfig(model=cfg.model).options
     asked = {k: v for k, v in cfg.options.items() if v != default.get(k)}
     clash = {k: v for k, v in asked.items() if saved.get(k) != v and k not in RUN_OPTIONS}

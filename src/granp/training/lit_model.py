@@ -12,7 +12,7 @@ import torch
 
 from granp.datasets.protocol import Protocol
 from granp.metrics.trajectory import TrajectoryMetrics
-from granp.models.registry import build_model, model_class, model_options
+from granp.models.registry import build_model, model_options, saved_options
 
 
 class LitModel(L.LightningModule):
@@ -20,10 +20,7 @@ class LitModel(L.LightningModule):
         super().__init__()
         self.save_hyperparameters()
         self.config = config
-        # A training config lists every option (TrainConfig resolves them); a checkpoint's lists those of its day,
-        # and an option added since takes the value it then had (SAVED_BEFORE), not today's default.
-        saved_before = getattr(model_class(config["model"]).Options, "SAVED_BEFORE", {})
-        options = model_options(config["model"], {**saved_before, **config["options"]})
+        options = model_options(config["model"], saved_options(config["model"], config["options"]))
         self.model = build_model(config["model"], options, stats, Protocol(**protocol))
         # Child modules, so they follow the model's device; their states are not saved in checkpoints.
         self.val_metrics = TrajectoryMetrics(protocol["rate_hz"])
