@@ -6,7 +6,7 @@ GRANP := $(VENV)/bin/granp
 DEMO := runs/demo
 DEMO_MINUTES ?= 6
 
-.PHONY: install demo test bench lint clean
+.PHONY: install demo test bench lint docs clean
 
 install: $(STAMP)
 
@@ -43,3 +43,13 @@ lint: install
 	$(VENV)/bin/pip install --quiet -c constraints.txt ruff
 	$(VENV)/bin/ruff check src tests benchmarks
 	$(VENV)/bin/ruff format --check src tests benchmarks
+
+# The documentation site (mkdocs.yml, docs/) built into site/; --strict fails on any warning (a broken link or reference).
+DOCS_STAMP := $(VENV)/.docs-installed
+
+docs: $(DOCS_STAMP)
+	NO_MKDOCS_2_WARNING=1 $(VENV)/bin/mkdocs build --strict --site-dir site
+
+$(DOCS_STAMP): $(STAMP)
+	$(VENV)/bin/pip install --quiet -c constraints.txt -e '.[docs]'
+	touch $(DOCS_STAMP)
