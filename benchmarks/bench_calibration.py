@@ -1,4 +1,4 @@
-"""Speed of the online spread calibration (granp.online_calibration) on 30 000 samples.
+"""Speed of the online spread calibration (granp.evaluation.online_calibration) on 30 000 samples.
 
     python benchmarks/bench_calibration.py
 
@@ -13,7 +13,7 @@ import time
 
 import numpy as np
 
-from granp.online_calibration import STATISTICS, OnlineCalibration
+from granp.evaluation.online_calibration import STATISTICS, OnlineCalibration
 
 
 def main() -> None:

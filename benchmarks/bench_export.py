@@ -11,7 +11,7 @@ the file's input shapes (scene context: scenes of 5 targets with 32 windows each
 Prints per batch size the median time of --repeats calls (PyTorch and onnxruntime timed in turn
 within each repeat) and target samples per second. GRANP's eager forward runs its GAT on groups
 of targets by neighbour count, each padded to its own largest (a data-dependent saving a traced
-graph cannot make). So "onnx" is what a deployment runs, granp.export.OnnxPredictor: groups on
+graph cannot make). So "onnx" is what a deployment runs, granp.serving.onnx_runtime.OnnxPredictor: groups on
 the caller's side (by neighbour count, or whole scenes where its cost estimate says cheaper), one
 onnxruntime call per group on its own denormal-flushing threads (with --threads above 1 the groups
 run side by side, one thread each); "onnx 1-call" is one plain session call on the whole padded
@@ -31,10 +31,12 @@ from unittest import mock
 import numpy as np
 import torch
 
-from granp.datasets.prepared import PreparedData
-from granp.datasets.protocol import Protocol
-from granp.export import OnnxPredictor, example_batch, export_onnx, session
-from granp.runs import load_checkpoint
+from granp.core.protocol import Protocol
+from granp.data.prepared import PreparedData
+from granp.serving.export import export_onnx
+from granp.serving.onnx_runtime import OnnxPredictor, session
+from granp.serving.onnx_schema import example_batch
+from granp.training.checkpoints import load_checkpoint
 
 SHIPPED = Path(__file__).resolve().parents[1] / "checkpoints" / "granp_sim.ckpt"
 

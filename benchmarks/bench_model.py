@@ -24,12 +24,12 @@ import time
 import numpy as np
 import torch
 
-from granp.config import TrainConfig
-from granp.datasets.context import CONTEXTS
-from granp.datasets.prepared import PreparedData
+from granp.data.context import CONTEXTS
+from granp.data.prepared import PreparedData
 from granp.models.decoder import SPREAD_FROM
-from granp.models.granp import GranpOptions
+from granp.models.granp_options import GranpOptions
 from granp.models.registry import build_model
+from granp.training.config import TrainConfig
 
 
 def main() -> None:

@@ -31,8 +31,8 @@ TARGET_S = 300.0
 def write_inputs(sim: Path, work: Path) -> dict[str, list[Path]]:
     import pandas as pd
 
-    from granp.datasets.highd import list_recordings, read_recording
-    from granp.datasets.ngsim_writer import DEFAULT_START_MS, ngsim_rows, one_way_10hz, write_ngsim
+    from granp.io.highd import list_recordings, read_recording
+    from granp.io.ngsim_writer import DEFAULT_START_MS, ngsim_rows, one_way_10hz, write_ngsim
 
     raw_files, parts = [], []
     for rec_id in list_recordings(sim):
@@ -54,8 +54,8 @@ def _cpu_s() -> float:
 
 
 def child(inputs: list[Path], out: Path) -> None:
-    from granp.datasets.ngsim import convert_ngsim
-    from granp.datasets.prepare import prepare
+    from granp.data.preparation import prepare
+    from granp.io.ngsim_convert import convert_ngsim
 
     t0, c0 = time.perf_counter(), _cpu_s()
     record = convert_ngsim(inputs, out / "highd", log=lambda *_: None)

@@ -35,7 +35,7 @@ def main() -> None:
     args = ap.parse_args()
 
     if args.child:  # measured in a fresh process so peak RSS is prepare's own
-        from granp.datasets.prepare import prepare
+        from granp.data.preparation import prepare
 
         t0 = time.perf_counter()
         prepare(args.highd, args.child, recordings=[1], log=lambda *_: None)
@@ -90,7 +90,8 @@ def main() -> None:
 
         import torch
 
-        from granp.datasets.prepared import PreparedData, make_loader
+        from granp.data.loaders import make_loader
+        from granp.data.prepared import PreparedData
 
         torch.set_num_threads(1)
         split = PreparedData(out).split("train")

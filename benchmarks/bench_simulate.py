@@ -34,16 +34,16 @@ def run(out: Path, recordings: int, workers: int, profile: str = "freeflow") -> 
 
 def congested_stages(work: Path) -> None:
     """Time the stages of recording 1 of a 15-minute congested call, run in this process."""
-    from granp.datasets.derive import build_recording
-    from granp.datasets.highd import write_recording
-    from granp.datasets.simulated import (
+    from granp.io.derive import build_recording
+    from granp.io.highd import write_recording
+    from granp.sim import simulate
+    from granp.sim.recordings import (
         WINDOW_LENGTH_M,
         DatasetConfig,
         recording_flows,
         recording_phases,
         recording_sim_config,
     )
-    from granp.sim import simulate
 
     cfg = DatasetConfig(recordings=1, minutes=15, seed=0, profile="congested")
     sim_cfg = recording_sim_config(cfg, 1, recording_flows(cfg)[0], recording_phases(cfg)[0])

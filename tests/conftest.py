@@ -2,7 +2,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from granp.datasets.derive import build_recording
+from granp.io.derive import build_recording
 
 UPPER = [8.5, 12.25, 16.0, 19.75]
 LOWER = [22.0, 25.75, 29.5, 33.25]
@@ -147,8 +147,8 @@ def traffic_vehicles(n=40, seed=0, seconds=20.0, fps=25):
 @pytest.fixture(scope="session")
 def tiny_prepared(tmp_path_factory):
     """A small prepared dataset (two synthetic recordings) for model and command tests."""
-    from granp.datasets.highd import write_recording
-    from granp.datasets.prepare import prepare
+    from granp.data.preparation import prepare
+    from granp.io.highd import write_recording
 
     root = tmp_path_factory.mktemp("tiny")
     for rid in (1, 2):

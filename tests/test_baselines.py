@@ -6,15 +6,15 @@ import torch
 from scipy.stats import multivariate_normal
 
 from conftest import TINY_MODEL_OPTIONS as TINY
-from granp.config import TrainConfig
-from granp.datasets.ego import EgoSet
-from granp.datasets.prepared import PreparedData
-from granp.distributions import BivariateGaussian, GaussianMixture
-from granp.errors import GranpError
-from granp.evaluate import evaluate
+from granp.core.distributions import BivariateGaussian, GaussianMixture
+from granp.core.errors import GranpError
+from granp.data.ego import EgoSet
+from granp.data.prepared import PreparedData
+from granp.evaluation.evaluate import evaluate
 from granp.layers.social_pooling import CELL_LENGTH_M, lane_grid_index, social_tensor
 from granp.models.registry import build_model, model_class
-from granp.runs import load_checkpoint
+from granp.training.checkpoints import load_checkpoint
+from granp.training.config import TrainConfig
 from granp.training.train import train
 
 BASELINES = ["slstm", "slstm_ar", "cslstm", "nlslstm", "sgan"]

@@ -5,9 +5,12 @@ import numpy as np
 import pytest
 import yaml
 
-from granp.benchmark import CONFIG_ENV, SCHEMA, aggregate, format_markdown, model_config, read_benchmark, run_benchmark
 from granp.cli import main
-from granp.errors import GranpError
+from granp.core.errors import GranpError
+from granp.experiments.benchmark.aggregate import aggregate
+from granp.experiments.benchmark.plan import CONFIG_ENV, model_config
+from granp.experiments.benchmark.results import SCHEMA, format_markdown, read_benchmark
+from granp.experiments.benchmark.run import run_benchmark
 
 TINY_SLSTM = {
     "model": "slstm",
@@ -197,9 +200,11 @@ def _evaluation(model, base, **extra):
 
 
 def _entry(model, *evaluations):
-    return aggregate(
-        model, [{"seed": s, "run": None, "checkpoint": None, "evaluation": e} for s, e in enumerate(evaluations)]
-    )
+    from granp.models.registry import model_class
+
+    labels = model_class(model).extra_figures if model != "x" else {}  # each model labels its own extras
+    runs = [{"seed": s, "run": None, "checkpoint": None, "evaluation": e} for s, e in enumerate(evaluations)]
+    return aggregate(model, runs, labels)
 
 
 def test_markdown_marks_best_dashes_what_a_model_lacks_and_never_invents_figures():
@@ -224,8 +229,8 @@ def test_markdown_marks_best_dashes_what_a_model_lacks_and_never_invents_figures
 
 
 def test_report_reads_the_benchmark(bench, tiny_run, tmp_path):
-    from granp.evaluate import evaluate, write_json
-    from granp.report import write_report
+    from granp.evaluation.evaluate import evaluate, write_json
+    from granp.experiments.report import write_report
 
     run = tmp_path / "run"
     shutil.copytree(tiny_run["out"], run)

@@ -5,8 +5,8 @@ import json
 import pytest
 from tests.conftest import TINY_MODEL_OPTIONS
 
-from granp.config import TrainConfig
-from granp.errors import GranpError
+from granp.core.errors import GranpError
+from granp.training.config import TrainConfig
 from granp.training.train import train
 
 pytestmark = pytest.mark.usefixtures("one_thread")

@@ -1,4 +1,4 @@
-"""Online spread calibration (granp.online_calibration): known answers, causality, leakage guards, the CLI."""
+"""Online spread calibration (granp.evaluation.online_calibration): known answers, causality, leakage guards, the CLI."""
 
 import json
 
@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 import torch
 
-from granp.errors import GranpError
-from granp.online_calibration import OnlineCalibration
+from granp.core.errors import GranpError
+from granp.evaluation.online_calibration import OnlineCalibration
 
 T = 25
 
@@ -156,7 +156,7 @@ def test_cli_writes_calibration(tiny_prepared, tmp_path, capsys):
 
 def test_auto_calibrates_gaussians_only(tiny_prepared, tmp_path):
     """The default: a Gaussian model is calibrated online with the default options; the JSON says so."""
-    from granp.evaluate import evaluate
+    from granp.evaluation.evaluate import evaluate
 
     auto = evaluate("cv", tiny_prepared)
     assert auto["calibration"] == {
@@ -169,7 +169,7 @@ def test_auto_calibrates_gaussians_only(tiny_prepared, tmp_path):
 
 
 def _d2(mean, cov, truth):
-    from granp.distributions import BivariateGaussian
+    from granp.core.distributions import BivariateGaussian
 
     g = BivariateGaussian.from_cov(
         torch.as_tensor(mean, dtype=torch.float64), torch.as_tensor(cov, dtype=torch.float64)
@@ -178,8 +178,8 @@ def _d2(mean, cov, truth):
 
 
 def test_api_calibrates_from_the_recordings_past(tiny_run):
-    from granp.api import Predictor
-    from granp.datasets.highd import read_recording
+    from granp.io.highd import read_recording
+    from granp.serving.predictor import Predictor
 
     p = Predictor.load(tiny_run["out"] / "checkpoints" / "best.ckpt", device="cpu")
     rec = read_recording(tiny_run["data"].parent / "highd", 1)

@@ -8,7 +8,7 @@ import torch
 
 from granp import __version__
 from granp.cli import COMMANDS, build_parser, main
-from granp.datasets.prepared import PreparedData
+from granp.data.prepared import PreparedData
 
 
 def test_version(capsys):

@@ -11,9 +11,10 @@ import pytest
 import torch
 import yaml
 
-from granp.datasets.prepared import EpochShuffle, PreparedData, ResumableLoader, make_loader, shard_loader
-from granp.errors import GranpError
-from granp.runs import load_checkpoint
+from granp.core.errors import GranpError
+from granp.data.loaders import EpochShuffle, ResumableLoader, make_loader, shard_loader
+from granp.data.prepared import PreparedData
+from granp.training.checkpoints import load_checkpoint
 
 
 def _batches(loader) -> list[list[int]]:
@@ -86,7 +87,7 @@ def ddp_run(tiny_prepared, tmp_path_factory):
 
 
 def test_ddp_on_two_cpu_processes_logs_the_metrics_of_the_whole_validation_split(tiny_prepared, ddp_run):
-    from granp.evaluate import evaluate
+    from granp.evaluation.evaluate import evaluate
 
     out, proc = ddp_run["out"], ddp_run["proc"]
     assert "GLOBAL_RANK: 1, MEMBER: 2/2" in proc.stderr  # two processes really ran

@@ -10,11 +10,12 @@ import torch
 
 from conftest import TINY_MODEL_OPTIONS
 from granp.cli import main
-from granp.config import TrainConfig
-from granp.datasets.prepared import PreparedData
-from granp.distributions import GaussianMixture
-from granp.export import MIXTURE_OUTPUTS, OUTPUTS, OnnxPredictor
-from granp.runs import load_checkpoint
+from granp.core.distributions import GaussianMixture
+from granp.data.prepared import PreparedData
+from granp.serving.onnx_runtime import OnnxPredictor
+from granp.serving.onnx_schema import MIXTURE_OUTPUTS, OUTPUTS
+from granp.training.checkpoints import load_checkpoint
+from granp.training.config import TrainConfig
 
 SHIPPED = Path(__file__).resolve().parents[1] / "checkpoints" / "granp_sim.ckpt"  # scene context
 TOLERANCE = 1e-4

@@ -5,8 +5,8 @@ import pytest
 import yaml
 
 from granp.cli import main
-from granp.config import TrainConfig
-from granp.errors import GranpError
+from granp.core.errors import GranpError
+from granp.training.config import TrainConfig
 
 
 def _one_line_error(capsys, *parts) -> str:
@@ -93,8 +93,8 @@ def test_evaluate_and_predictor_on_a_chosen_device(tiny_run, tmp_path, capsys):
 
     import torch
 
-    from granp.api import Predictor
-    from granp.runs import resolve_device
+    from granp.core.devices import resolve_device
+    from granp.serving.predictor import Predictor
 
     ckpt, data = tiny_run["out"] / "checkpoints" / "best.ckpt", str(tiny_run["data"])
     results = []

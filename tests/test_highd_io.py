@@ -7,8 +7,9 @@ import pytest
 
 from conftest import handmade_recording
 from granp.cli import main
-from granp.datasets.highd import TRACKS_COLUMNS, read_recording, read_recordings, recording_paths, write_recording
-from granp.errors import GranpError
+from granp.core.errors import GranpError
+from granp.io.highd import read_recording, read_recordings, recording_paths, write_recording
+from granp.io.highd_schema import TRACKS_COLUMNS
 
 
 def _tables_equal(a, b):
@@ -147,7 +148,7 @@ def test_failed_write_leaves_no_partial_file(tmp_path, recording, monkeypatch):
     def boom(*args, **kwargs):
         raise OSError("disk full")
 
-    monkeypatch.setattr("granp.datasets.highd._write_table", boom)
+    monkeypatch.setattr("granp.io.highd._write_table", boom)
     with pytest.raises(OSError):
         write_recording(recording, tmp_path)
     assert list(tmp_path.iterdir()) == []

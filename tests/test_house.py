@@ -1,4 +1,5 @@
-"""The house: no import cycles between granp's modules, every module imports on its own."""
+"""The house: packages import only packages below them, no import cycles between modules, every module
+imports on its own, no module over 350 lines unless its docstring says why."""
 
 import ast
 import subprocess
@@ -58,8 +59,57 @@ def test_cycle_finder_finds_a_cycle():
 def test_no_import_cycles_between_modules():
     mods = _modules()
     graph = {name: _imports(path, mods) - {name} for name, path in mods.items()}
-    assert "granp.plots.common" in graph["granp.plots.cases"] and "granp.runs" in graph["granp.training.train"]
+    assert (
+        "granp.plots.common" in graph["granp.plots.cases"]
+        and "granp.training.run_folder" in graph["granp.training.train"]
+    )
     assert _cycle(graph) is None, " -> ".join(_cycle(graph))
+
+
+# granp's packages from the bottom up: each may import only those before it (and itself). The top-level
+# `granp` is the facade (its version and the lazily imported public names) and stands above them all.
+LAYERS = (
+    "core", "io", "sim", "data", "metrics", "layers", "losses", "models", "analysis", "plots", "training",
+    "evaluation", "experiments", "serving", "commands", "cli", "api",
+)  # fmt: skip
+
+
+def _package(module: str) -> str:
+    return module.split(".")[1] if module.count(".") >= 1 else ""
+
+
+def _layer_violations(graph: dict[str, set[str]], layers=LAYERS) -> list[str]:
+    rank = {name: i for i, name in enumerate(layers)}
+    bad = []
+    for module, targets in graph.items():
+        if module == "granp":
+            continue
+        low = rank[_package(module)]
+        bad += [f"{module} -> {t}" for t in sorted(targets) if t != "granp" and rank[_package(t)] > low]
+    return bad
+
+
+def test_layer_check_finds_an_upward_import():
+    graph = {"granp.core.errors": {"granp.models.cv"}, "granp.models.cv": {"granp.core.errors"}}
+    assert _layer_violations(graph) == ["granp.core.errors -> granp.models.cv"]
+    assert _layer_violations({"granp.models.cv": {"granp.core.errors"}}) == []
+
+
+def test_packages_import_only_packages_below_them():
+    mods = _modules()
+    assert {_package(m) for m in mods if m != "granp"} <= set(LAYERS), "a new package needs its place in LAYERS"
+    graph = {name: _imports(path, mods) - {name} for name, path in mods.items()}
+    assert _layer_violations(graph) == []
+
+
+def test_no_module_is_over_350_lines_unless_it_says_why():
+    long = []
+    for name, path in _modules().items():
+        text = path.read_text()
+        doc = ast.get_docstring(ast.parse(text)) or ""
+        if len(text.splitlines()) > 350 and "over 350 lines" not in doc:
+            long.append(f"{name}: {len(text.splitlines())} lines")
+    assert long == []
 
 
 def test_every_module_imports_on_its_own():

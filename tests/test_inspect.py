@@ -3,9 +3,9 @@ import json
 import pytest
 
 from conftest import handmade_recording
+from granp.analysis.inspect import recording_stats
 from granp.cli import main
-from granp.datasets.highd import write_recording
-from granp.datasets.inspect import recording_stats
+from granp.io.highd import write_recording
 
 
 def test_inspect_json_known_answers(tmp_path, capsys):

@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 import torch
 
-from granp.datasets.datamodule import PreparedDataModule
-from granp.evaluate import evaluate
-from granp.runs import load_checkpoint
+from granp.data.datamodule import PreparedDataModule
+from granp.evaluation.evaluate import evaluate
+from granp.training.checkpoints import load_checkpoint
 
 
 def _trainer():
@@ -55,7 +55,7 @@ def test_a_step_another_process_skips_is_skipped_here_too(tiny_run):
     process's step, or the others would wait for its gradients forever."""
     from types import SimpleNamespace
 
-    from granp.datasets.prepared import PreparedData
+    from granp.data.prepared import PreparedData
 
     module = load_checkpoint(tiny_run["out"] / "checkpoints" / "best.ckpt")
     module.train()

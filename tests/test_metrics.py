@@ -5,7 +5,7 @@ import pytest
 import torch
 from scipy.stats import chi2, multivariate_normal
 
-from granp.distributions import CHI2_2DOF_95, BivariateGaussian
+from granp.core.distributions import CHI2_2DOF_95, BivariateGaussian
 from granp.metrics.trajectory import NATS_M_TO_FT, TrajectoryMetrics, horizon_steps
 
 

@@ -2,13 +2,13 @@ import numpy as np
 import pytest
 import torch
 
-from granp.datasets.prepared import PreparedData
-from granp.distributions import BivariateGaussian
+from granp.core.distributions import BivariateGaussian
+from granp.data.prepared import PreparedData
 from granp.layers.conv_mlp import ConvMLP
 from granp.layers.gat import GATLayer
 from granp.losses.elbo import elbo_loss
 from granp.models.cv import CVOptions, cv_extrapolation, residual_cov
-from granp.models.granp import GranpOptions
+from granp.models.granp_options import GranpOptions
 from granp.models.registry import build_model
 
 
@@ -81,7 +81,7 @@ def test_granp_shapes_and_untrained_prediction(tiny_prepared, decoding):
 
 
 def test_old_cv_prior_configs_read_as_decoding():
-    from granp.errors import GranpError
+    from granp.core.errors import GranpError
     from granp.models.registry import model_options
 
     assert model_options("granp", {"cv_prior": True}).decoding == "cv_residual"
@@ -147,10 +147,10 @@ def test_cv_fit_spread(tiny_prepared):
 
 
 def test_cv_is_evaluated_with_the_spread_of_the_evaluated_sets_training_split(tiny_prepared):
-    from granp.config import TrainConfig
-    from granp.errors import GranpError
-    from granp.evaluate import evaluate
+    from granp.core.errors import GranpError
+    from granp.evaluation.evaluate import evaluate
     from granp.metrics.trajectory import TrajectoryMetrics
+    from granp.training.config import TrainConfig
 
     data = PreparedData(tiny_prepared)
     result = evaluate("cv", tiny_prepared, "test", calibrate="none")

@@ -7,10 +7,11 @@ import pandas as pd
 import pytest
 
 from granp.cli import main
-from granp.datasets.highd import read_recording
-from granp.datasets.ngsim import FT, RAW_COLUMNS, ConvertOptions, convert_ngsim, smooth_positions
-from granp.datasets.ngsim_writer import ngsim_rows, one_way_10hz, write_ngsim
-from granp.errors import GranpError
+from granp.core.errors import GranpError
+from granp.io.highd import read_recording
+from granp.io.ngsim import FT, RAW_COLUMNS
+from granp.io.ngsim_convert import ConvertOptions, convert_ngsim, smooth_positions
+from granp.io.ngsim_writer import ngsim_rows, one_way_10hz, write_ngsim
 
 T0 = 1113433135200  # ms
 
@@ -190,7 +191,7 @@ def test_other_errors(road, tmp_path):
 
 
 def _samples(root):
-    from granp.datasets.prepared import PreparedData
+    from granp.data.prepared import PreparedData
 
     data = PreparedData(root)
     out = {}
@@ -205,7 +206,7 @@ def _samples(root):
 def simulated(tmp_path_factory):
     """One minute of SUMO traffic, both directions, as one-way 10 Hz recordings."""
     pytest.importorskip("sumo")
-    from granp.datasets.derive import build_recording
+    from granp.io.derive import build_recording
     from granp.sim import SimConfig, simulate
 
     raw = simulate(SimConfig(minutes=1.5, seed=2, flow_upper=3000, flow_lower=3000), tmp_path_factory.mktemp("sim"))
@@ -214,8 +215,8 @@ def simulated(tmp_path_factory):
 
 
 def test_round_trip_highd_and_ngsim_prepare_to_the_same_samples(simulated, tmp_path):
-    from granp.datasets.highd import write_recording
-    from granp.datasets.prepare import prepare
+    from granp.data.preparation import prepare
+    from granp.io.highd import write_recording
 
     for rec in simulated:
         write_recording(rec, tmp_path / "highd")
@@ -253,7 +254,7 @@ def test_highd_reader_accepts_an_empty_carriageway_only_without_its_traffic(road
 
 
 def test_api_predicts_on_a_converted_recording(tiny_run, tmp_path, one_thread):
-    from granp.api import Predictor
+    from granp.serving.predictor import Predictor
 
     # Two lone vehicles (no neighbour in the grid): 4 s at 50 ft/s, 30 ft apart laterally.
     path = write_raw(tmp_path / "t.txt", vehicle(1, 1, 6.0, frames=40), vehicle(2, 2, 36.0, y0=600.0, frames=40))

@@ -2,10 +2,10 @@
 
 import pytest
 
-from granp.config import TrainConfig
-from granp.datasets.protocol import Protocol
-from granp.errors import GranpError
+from granp.core.errors import GranpError
+from granp.core.protocol import Protocol
 from granp.models.registry import _models, model_class, model_options
+from granp.training.config import TrainConfig
 
 BAD = [
     ("granp", {"hidden": 0}, "option 'hidden': must be at least 1, got 0"),

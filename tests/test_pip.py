@@ -6,8 +6,8 @@ import pytest
 import torch
 
 from conftest import TINY_MODEL_OPTIONS
-from granp.datasets.ego import EgoSet
-from granp.datasets.prepared import PreparedData, SampleSet
+from granp.data.ego import EgoSet
+from granp.data.prepared import PreparedData, SampleSet
 from granp.models.pip import PiP, PiPOptions
 
 pytestmark = pytest.mark.usefixtures("one_thread")
@@ -103,8 +103,8 @@ def test_no_target_future_reaches_the_inputs(model, data):
 
 
 def test_ego_subset_holds_the_samples_with_an_ego(data, tiny_prepared):
-    from granp.datasets.ego import ego_subset
-    from granp.evaluate import evaluate
+    from granp.data.ego import ego_subset
+    from granp.evaluation.evaluate import evaluate
 
     split = data.split("test")
     keep = np.flatnonzero(EgoSet(split).ego_row >= 0)

@@ -7,12 +7,12 @@ import pytest
 import torch
 
 from granp.cli import main
-from granp.datasets.prepared import PreparedData
-from granp.distributions import BivariateGaussian
+from granp.core.distributions import BivariateGaussian
+from granp.data.prepared import PreparedData
 from granp.metrics.calibration import LEVELS, CoverageCurve, chi2_2dof
 from granp.plots.attention import top_attention
 from granp.plots.cases import pick_case
-from granp.runs import load_checkpoint
+from granp.training.checkpoints import load_checkpoint
 
 COMMANDS = ["simulate", "inspect", "prepare", "train", "evaluate", "benchmark", "report", "sweep", "plot"]
 

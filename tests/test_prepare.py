@@ -6,12 +6,14 @@ import pytest
 
 from conftest import lane_centre, synthetic_recording
 from granp.cli import main
-from granp.datasets.highd import write_recording
-from granp.datasets.prepare import parse_recording_list, prepare
-from granp.datasets.prepared import ContextSampler, PreparedData, gather_target
-from granp.datasets.protocol import FT, LAT_KEEP, LAT_LEFT, LAT_RIGHT, LON_BRAKE, LON_NORMAL, Protocol
-from granp.datasets.samples import extract, resample
-from granp.errors import GranpError
+from granp.core.errors import GranpError
+from granp.core.protocol import FT, LAT_KEEP, LAT_LEFT, LAT_RIGHT, LON_BRAKE, LON_NORMAL, Protocol
+from granp.data.loaders import ContextSampler
+from granp.data.preparation import parse_recording_list, prepare
+from granp.data.prepared import PreparedData, gather_target
+from granp.data.samples import extract
+from granp.io.highd import write_recording
+from granp.io.resample import resample
 
 P = Protocol()
 Y7 = lane_centre(7)

@@ -9,12 +9,12 @@ from granp.sim.profiles import PROFILES
 
 pytest.importorskip("sumo")
 
-from granp.datasets.prepare import prepare  # noqa: E402
-from granp.datasets.prepared import PreparedData  # noqa: E402
-from granp.datasets.protocol import LON_BRAKE  # noqa: E402
-from granp.datasets.simulated import DatasetConfig, recording_phases, simulate_dataset  # noqa: E402
-from granp.errors import GranpError  # noqa: E402
+from granp.core.errors import GranpError  # noqa: E402
+from granp.core.protocol import LON_BRAKE  # noqa: E402
+from granp.data.preparation import prepare  # noqa: E402
+from granp.data.prepared import PreparedData  # noqa: E402
 from granp.sim.demand import demand_rate  # noqa: E402
+from granp.sim.recordings import DatasetConfig, recording_phases, simulate_dataset  # noqa: E402
 
 # recorded minutes per test run; congested long enough for the queue to reach the window
 SHORT = {"freeflow": 0.25, "mixed": 0.25, "congested": 1.5}

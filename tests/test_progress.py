@@ -16,7 +16,7 @@ class _Terminal(io.StringIO):
 
 @pytest.fixture(scope="module")
 def highd(tmp_path_factory):
-    from granp.datasets.highd import write_recording
+    from granp.io.highd import write_recording
 
     root = tmp_path_factory.mktemp("progress")
     for rid in (1, 2):

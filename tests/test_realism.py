@@ -6,11 +6,11 @@ import numpy as np
 import pytest
 
 from conftest import lane_centre, synthetic_recording
+from granp.analysis.realism import realism
 from granp.cli import main
-from granp.datasets.highd import write_recording
-from granp.datasets.prepare import prepare
-from granp.datasets.prepared import PreparedData
-from granp.datasets.realism import realism
+from granp.data.preparation import prepare
+from granp.data.prepared import PreparedData
+from granp.io.highd import write_recording
 
 SECONDS = 12.0
 V_SLOW, DECEL = 20.0, 1.0  # vehicle 10 brakes from 72 km/h at 1 m/s^2

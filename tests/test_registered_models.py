@@ -7,10 +7,10 @@ import pytest
 import torch
 
 from conftest import TINY_MODEL_OPTIONS
-from granp.config import TrainConfig
-from granp.datasets.prepared import PreparedData
+from granp.data.prepared import PreparedData
 from granp.models.registry import _models, build_model, model_class
-from granp.runs import load_checkpoint, read_checkpoint
+from granp.training.checkpoints import load_checkpoint, read_checkpoint
+from granp.training.config import TrainConfig
 from granp.training.train import train
 
 MODELS = sorted(_models())

@@ -2,7 +2,7 @@
 
 from html.parser import HTMLParser
 
-from granp.report import render_html, render_markdown
+from granp.experiments.report import render_html, render_markdown
 
 
 class _Page(HTMLParser):

@@ -7,10 +7,10 @@ import pytest
 import torch
 
 from granp.cli import main
-from granp.datasets.prepared import PreparedData
-from granp.datasets.protocol import Protocol
-from granp.datasets.scenes import SceneBatches, SceneIndex, SceneOptions, split_vehicle_rows
-from granp.models.granp import GranpOptions
+from granp.core.protocol import Protocol
+from granp.data.prepared import PreparedData
+from granp.data.scenes import SceneBatches, SceneIndex, SceneOptions, split_vehicle_rows
+from granp.models.granp_options import GranpOptions
 from granp.models.registry import build_model
 
 
@@ -289,8 +289,8 @@ def test_scene_model_through_the_commands(tiny_prepared, tmp_path):
     assert 0 <= c["share_worse"] <= 1 and f"{c['median_nats']:+.3f} | {c['share_worse']:.3f}" in md
     assert "cost_per_sample_5s" not in table["evaluations"][0]
     # The API builds the scene context from the recording's own past.
-    from granp.api import Predictor
-    from granp.datasets.highd import read_recording
+    from granp.io.highd import read_recording
+    from granp.serving.predictor import Predictor
 
     p = Predictor.load(ckpt)
     test = PreparedData(tiny_prepared).split("test")
@@ -322,7 +322,7 @@ def test_residuals_to_latent_keeps_window_errors_out_of_the_deterministic_path(t
 
 def test_deterministic_window_keeps_older_windows_out_of_r_only(tiny_prepared):
     """deterministic_window_s 4: windows referenced more than 4 s before t reach z, not r*."""
-    from granp.errors import GranpError
+    from granp.core.errors import GranpError
 
     data = PreparedData(tiny_prepared)
     model = _tiny_model(data, context="scene", deterministic_window_s=4.0).eval()
@@ -368,7 +368,7 @@ def test_attention_by_scene_equals_attention_per_target(tiny_prepared, context):
 def test_prior_nll_term_is_the_nll_of_the_prediction_evaluation_makes(tiny_prepared, context):
     """With prior_nll_weight w the loss is the ELBO plus w times the NLL of the prediction with z at the
     mean of q(z | C), which for a scene batch is exactly what model.predict gives."""
-    from granp.errors import GranpError
+    from granp.core.errors import GranpError
 
     data = PreparedData(tiny_prepared)
     losses = {}
@@ -390,7 +390,7 @@ def test_prior_nll_term_is_the_nll_of_the_prediction_evaluation_makes(tiny_prepa
 
 
 def test_spread_from_h_z_keeps_r_out_of_the_spread(tiny_prepared):
-    from granp.errors import GranpError
+    from granp.core.errors import GranpError
     from granp.models.decoder import GaussianDecoder
 
     data = PreparedData(tiny_prepared)
@@ -415,7 +415,7 @@ def test_spread_from_h_z_keeps_r_out_of_the_spread(tiny_prepared):
 def test_a_checkpoint_saved_before_a_default_changed_loads_with_the_value_it_used(tiny_prepared):
     """spread_from, scene_range_m and prior_nll_weight changed default (h_z, 100, 1); options saved without
     them meant all, 300, 0 (the ELBO alone)."""
-    from granp.config import TrainConfig
+    from granp.training.config import TrainConfig
     from granp.training.lit_model import LitModel
 
     data = PreparedData(tiny_prepared)

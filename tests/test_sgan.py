@@ -9,11 +9,11 @@ import torch
 from lightning.pytorch.callbacks import Callback
 
 from conftest import TINY_MODEL_OPTIONS
-from granp.config import TrainConfig
-from granp.datasets.prepared import PreparedData
+from granp.data.prepared import PreparedData
 from granp.models.sgan import SGAN, SGANOptions
-from granp.runs import read_checkpoint
 from granp.training import train as train_module
+from granp.training.checkpoints import read_checkpoint
+from granp.training.config import TrainConfig
 
 pytestmark = pytest.mark.usefixtures("one_thread")
 

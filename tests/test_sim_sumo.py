@@ -6,7 +6,7 @@ import pytest
 
 pytest.importorskip("sumo")
 
-from granp.errors import GranpError  # noqa: E402
+from granp.core.errors import GranpError  # noqa: E402
 from granp.sim import RawTraffic, SimConfig, simulate  # noqa: E402
 
 DENSE = SimConfig(minutes=2, seed=3, flow_upper=3300, flow_lower=3300)
@@ -181,7 +181,8 @@ def test_recorded_area_covers_every_kept_row(tmp_path):
     import xml.etree.ElementTree as ET
 
     from granp.sim.network import RoadLayout
-    from granp.sim.sumo import _recorded_x_range, _write_recorded_area
+    from granp.sim.sumo import _write_recorded_area
+    from granp.sim.tracks import recorded_x_range as _recorded_x_range
 
     layout = RoadLayout(3)
     _write_recorded_area(tmp_path / "area.xml", layout)

@@ -1,9 +1,9 @@
-"""Table I is built once (granp.table) and evaluate, report and benchmark show the same cells and the same best."""
+"""Table I is built once (granp.evaluation.table) and evaluate, report and benchmark show the same cells and the same best."""
 
-from granp import table
-from granp.benchmark import format_markdown
-from granp.evaluate import format_table
-from granp.report import render_html, render_markdown
+from granp.evaluation import table
+from granp.evaluation.evaluate import format_table
+from granp.experiments.benchmark.results import format_markdown
+from granp.experiments.report import render_html, render_markdown
 
 
 def _result(model, rmse, nll, cov):

@@ -6,11 +6,11 @@ import pytest
 import torch
 import yaml
 
-from granp.api import Predictor
 from granp.cli import main
-from granp.datasets.highd import read_recording
-from granp.datasets.prepared import PreparedData
-from granp.runs import load_checkpoint
+from granp.data.prepared import PreparedData
+from granp.io.highd import read_recording
+from granp.serving.predictor import Predictor
+from granp.training.checkpoints import load_checkpoint
 
 
 @pytest.fixture(scope="module")
@@ -168,7 +168,7 @@ def test_no_validation_or_test_future_reaches_a_context_set(run):
     torch.testing.assert_close(context["fut"], train[idx]["fut"])
     # Training contexts: the training loader only ever serves the training split, and a batch's context
     # pairs never hold a target's own vehicle (so never its future). Scene context: tests/test_scene_context.py.
-    from granp.datasets.datamodule import PreparedDataModule
+    from granp.data.datamodule import PreparedDataModule
 
     model = load_checkpoint(run["out"] / "checkpoints" / "best.ckpt").model
     dm = PreparedDataModule(run["data"], batch_size=64)
@@ -235,11 +235,11 @@ def test_report_has_table_and_figure(run, tmp_path):
     cv = json.loads((copy / "eval_cv.json").read_text())
     assert f"{cv['rmse_m'][0]:.2f}" in text
     # evaluate's default calibrates both Gaussian models online, and the report says so
-    assert "Spread calibration: cv: online (granp.online_calibration), granp: online" in text
+    assert "Spread calibration: cv: online (granp.evaluation.online_calibration), granp: online" in text
 
 
 def test_case_picking(tiny_prepared):
-    from granp.datasets.protocol import LAT_KEEP
+    from granp.core.protocol import LAT_KEEP
     from granp.plots.cases import ellipse_params, pick_case
 
     test = PreparedData(tiny_prepared).split("test")

@@ -6,14 +6,14 @@ import yaml
 
 from conftest import TINY_CONFIG, synthetic_recording, traffic_vehicles
 from granp.cli import main
-from granp.runs import read_checkpoint
+from granp.training.checkpoints import read_checkpoint
 
 
 @pytest.fixture(scope="module")
 def other_prepared(tmp_path_factory):
     """Another small dataset (other traffic, so other statistics) with the same protocol."""
-    from granp.datasets.highd import write_recording
-    from granp.datasets.prepare import prepare
+    from granp.data.preparation import prepare
+    from granp.io.highd import write_recording
 
     root = tmp_path_factory.mktemp("other")
     for rid in (1, 2):
@@ -24,7 +24,7 @@ def other_prepared(tmp_path_factory):
 
 def expected_start(init_ckpt, data, seed):
     """The module --init should start from: checkpoint weights, then the model's own fits on `data`."""
-    from granp.datasets.prepared import PreparedData
+    from granp.data.prepared import PreparedData
     from granp.training.lit_model import LitModel
 
     ckpt = read_checkpoint(init_ckpt)
@@ -49,7 +49,7 @@ def test_init_keeps_weights_and_stats_and_refits_on_new_data(tiny_run, other_pre
     src = read_checkpoint(init)["hyper_parameters"]
     assert run["init"] == str(init.resolve()) and run["options"] == src["config"]["options"] and run["lr"] == 1e-12
     new = read_checkpoint(out / "checkpoints" / "last.ckpt")
-    from granp.datasets.prepared import PreparedData
+    from granp.data.prepared import PreparedData
 
     assert new["hyper_parameters"]["stats"] == src["stats"] != PreparedData(other_prepared).stats
 
@@ -96,8 +96,8 @@ def test_init_of_a_missing_checkpoint_is_one_line(tiny_prepared, tmp_path, capsy
 
 
 def test_init_takes_the_runs_loss_weights_and_the_checkpoints_architecture(tiny_run):
-    from granp.config import TrainConfig
-    from granp.training.init import init_config
+    from granp.training.config import TrainConfig
+    from granp.training.finetune import init_config
 
     init = tiny_run["out"] / "checkpoints" / "best.ckpt"
     saved = read_checkpoint(init)["hyper_parameters"]["config"]["options"]
@@ -109,9 +109,9 @@ def test_init_takes_the_runs_loss_weights_and_the_checkpoints_architecture(tiny_
 
 
 def test_init_from_a_checkpoint_saved_before_an_option_existed_keeps_its_value_then(tiny_run, tmp_path):
-    from granp.config import TrainConfig
-    from granp.models.granp import GranpOptions
-    from granp.training.init import init_config, load_init_weights
+    from granp.models.granp_options import GranpOptions
+    from granp.training.config import TrainConfig
+    from granp.training.finetune import init_config, load_init_weights
     from granp.training.lit_model import LitModel
 
     ckpt = read_checkpoint(tiny_run["out"] / "checkpoints" / "best.ckpt")

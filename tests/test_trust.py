@@ -45,8 +45,8 @@ def test_checkpoint_with_pickle_code_is_refused_and_its_code_does_not_run(tiny_r
     for argv in commands:
         assert main(argv) == 2
         _one_line_error(capsys, str(evil), "refused")
-    from granp.api import Predictor
-    from granp.errors import GranpError
+    from granp.core.errors import GranpError
+    from granp.serving.predictor import Predictor
 
     with pytest.raises(GranpError, match="refused"):
         Predictor.load(evil)
@@ -71,7 +71,7 @@ def test_command_refuses_a_model_it_cannot_serve(tiny_run, tmp_path, capsys):
 def test_shipped_and_fresh_checkpoints_load_weights_only(tiny_run):
     from pathlib import Path
 
-    from granp.runs import load_checkpoint, read_checkpoint
+    from granp.training.checkpoints import load_checkpoint, read_checkpoint
 
     shipped = Path(__file__).parents[1] / "checkpoints" / "granp_sim.ckpt"
     for path in (shipped, tiny_run["out"] / "checkpoints" / "best.ckpt", tiny_run["out"] / "checkpoints" / "last.ckpt"):
@@ -90,7 +90,7 @@ def _truncate(path, keep=0.5):
 @pytest.fixture(scope="module")
 def other_prepared(tiny_prepared, tmp_path_factory):
     """Another prepared folder from the same recordings (recording 1 only): its summary belongs to another run."""
-    from granp.datasets.prepare import prepare
+    from granp.data.preparation import prepare
 
     out = tmp_path_factory.mktemp("other") / "prep"
     prepare(tiny_prepared.parent / "highd", out, [1], log=lambda *_: None)
@@ -155,9 +155,9 @@ def test_samples_pointing_outside_the_frames_are_refused(tiny_prepared, other_pr
 
 
 def test_interrupted_prepare_leaves_no_summary(tiny_prepared, tmp_path, monkeypatch):
-    from granp.datasets import prepare as prep_mod
-    from granp.datasets.prepared import PreparedData
-    from granp.errors import GranpError
+    from granp.core.errors import GranpError
+    from granp.data import preparation as prep_mod
+    from granp.data.prepared import PreparedData
 
     data = tmp_path / "prep"
     shutil.copytree(tiny_prepared, data)
@@ -255,10 +255,10 @@ def test_resume_and_reuse_refuse_other_data(tiny_run, other_prepared, tmp_path, 
     argv = ["train", "--out", str(copy), "--config", str(tiny_run["cfg"]), "--max-epochs", "2", "--resume", "--quiet"]
     assert main(argv + ["--data", str(other_prepared)]) == 2
     _one_line_error(capsys, "was trained on other data")
-    from granp.config import TrainConfig
-    from granp.datasets.prepared import PreparedData
-    from granp.errors import GranpError
-    from granp.runs import finished_checkpoint
+    from granp.core.errors import GranpError
+    from granp.data.prepared import PreparedData
+    from granp.training.config import TrainConfig
+    from granp.training.run_folder import finished_checkpoint
 
     cfg = TrainConfig.load(tiny_run["cfg"], max_epochs=1)
     assert finished_checkpoint(copy, cfg, PreparedData(tiny_run["data"]).sha256) == copy / "checkpoints" / "best.ckpt"
@@ -378,7 +378,7 @@ def test_keyboard_interrupt_that_lightning_catches_is_exit_130(tiny_run, tmp_pat
     """A KeyboardInterrupt raised inside the loop (a second Ctrl-C): Lightning turns it into exit(1); we say 130."""
     import signal
 
-    from granp.runs import StepSeeds
+    from granp.training.callbacks import StepSeeds
 
     def interrupt(self, trainer, *args):
         if trainer.global_step == 2:

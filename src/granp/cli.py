@@ -22,7 +22,7 @@ from granp.commands import (
     train,
     verify,
 )
-from granp.errors import GranpError
+from granp.core.errors import GranpError
 
 # (name, one-line help, module with add_arguments(parser) and run(args)), in the order `granp --help` lists them.
 COMMANDS = (

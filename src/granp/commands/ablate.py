@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from granp.cli_args import seed
+from granp.commands.args import seed
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -21,7 +21,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> None:
-    from granp.ablation import run_ablation
+    from granp.experiments.ablation import run_ablation
 
     run_ablation(args.ckpt, args.data, args.out, args.split, args.seed)
     print(f"wrote {args.out}/ablation.md and {args.out}/ablation.json")

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import argparse
 
-from granp.cli_args import add_budget_arguments, add_trainer_arguments, budget_options, seed_list, trainer_options
-from granp.config import BENCHMARK_BUDGET
+from granp.commands.args import add_budget_arguments, add_trainer_arguments, budget_options, seed_list, trainer_options
+from granp.training.config import BENCHMARK_BUDGET
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -39,8 +39,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> None:
-    from granp.benchmark import run_benchmark
-    from granp.progress import say
+    from granp.core.progress import say
+    from granp.experiments.benchmark.run import run_benchmark
 
     models = [m.strip() for m in args.models.split(",") if m.strip()]
     out = run_benchmark(args.data, models, args.out, args.seeds, budget_options(args), args.ckpt_dir,

@@ -35,7 +35,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> None:
     # NGSIM is the only DATASET so far; a second one dispatches on args.dataset here.
-    from granp.datasets.ngsim import ConvertOptions, convert_ngsim
+    from granp.io.ngsim_convert import ConvertOptions, convert_ngsim
 
     locations = tuple(v.strip() for v in args.locations.split(",") if v.strip()) if args.locations else None
     record = convert_ngsim(args.inputs, args.out, ConvertOptions(smooth=args.smooth, locations=locations))

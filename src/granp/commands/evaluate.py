@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import argparse
 
-from granp.cli_args import seed
-from granp.errors import GranpError
-from granp.online_calibration import CALIBRATIONS, STATISTICS, OnlineCalibration
+from granp.commands.args import seed
+from granp.core.errors import GranpError
+from granp.evaluation.online_calibration import CALIBRATIONS, STATISTICS, OnlineCalibration
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -34,7 +34,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument("--ego-only", action="store_true", help="only the samples that have an ego (PiP's planning input; "
                    "the nearest grid neighbour whose recorded future is complete)")  # fmt: skip
-    g = p.add_argument_group("online spread calibration (granp.online_calibration)")
+    g = p.add_argument_group("online spread calibration (granp.evaluation.online_calibration)")
     g.add_argument("--calibrate", default="auto", choices=CALIBRATIONS,
                    help="online: scale each prediction's covariance at time t by how wrong the split's earlier "
                    "predictions of the same recording and direction were on the truths observed by t; auto (default): "
@@ -69,7 +69,7 @@ def calibration_of(args: argparse.Namespace) -> OnlineCalibration:
 
 
 def run(args: argparse.Namespace) -> None:
-    from granp.evaluate import evaluate, format_table, write_json
+    from granp.evaluation.evaluate import evaluate, format_table, write_json
 
     calibration = calibration_of(args)  # a bad option fails before the model is loaded
     result = evaluate(args.model, args.data, args.split, args.ckpt, seed=args.seed, ablate=args.ablate,

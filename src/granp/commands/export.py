@@ -17,7 +17,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> None:
-    from granp.export import export_onnx
+    from granp.serving.export import export_onnx
 
     result = export_onnx(args.ckpt, args.out)
     print(f"wrote {result['out']}: {result['model']}, inputs {', '.join(result['inputs'])}; outputs "

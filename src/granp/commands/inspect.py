@@ -21,8 +21,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> None:
-    from granp.datasets.highd import list_recordings, read_recording
-    from granp.datasets.inspect import format_stats, recording_stats
+    from granp.analysis.inspect import format_stats, recording_stats
+    from granp.io.highd import list_recordings, read_recording
 
     stats, recordings = [], []
     for i in list_recordings(args.dir):

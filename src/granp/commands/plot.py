@@ -36,9 +36,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> None:
     from pathlib import Path
 
-    from granp.datasets.prepared import PreparedData
+    from granp.data.prepared import PreparedData
     from granp.plots.cases import select_sample
-    from granp.runs import load_checkpoint
+    from granp.training.checkpoints import load_checkpoint
 
     ckpt = Path(args.ckpt)
     model = load_checkpoint(ckpt, needs_graph_attention=args.figure == "attention").model

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from granp.cli_args import positive_int
+from granp.commands.args import positive_int
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -26,9 +26,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> None:
-    from granp.datasets.prepare import parse_recording_list, prepare
-    from granp.datasets.protocol import Protocol
-    from granp.progress import say
+    from granp.core.progress import say
+    from granp.core.protocol import Protocol
+    from granp.data.preparation import parse_recording_list, prepare
 
     ids = parse_recording_list(args.recordings) if args.recordings else None
     summary = prepare(

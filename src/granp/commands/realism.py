@@ -20,8 +20,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> None:
-    from granp.datasets.prepared import PreparedData
-    from granp.datasets.realism import format_realism, realism
+    from granp.analysis.realism import format_realism, realism
+    from granp.data.prepared import PreparedData
 
     result = realism(PreparedData(args.prepared).split(args.split))
     print(json.dumps(result, indent=2) if args.json else format_realism(result))

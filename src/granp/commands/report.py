@@ -16,7 +16,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> None:
-    from granp.report import write_report
+    from granp.experiments.report import write_report
 
     for path in write_report(args.run, args.benchmark, args.sweep):
         print(f"wrote {path}")

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from granp.cli_args import positive_float, positive_int, seed
+from granp.commands.args import positive_float, positive_int, seed
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -41,7 +41,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> None:
-    from granp.datasets.simulated import DatasetConfig, simulate_dataset
+    from granp.sim.recordings import DatasetConfig, simulate_dataset
 
     cfg = DatasetConfig(
         recordings=args.recordings,

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import argparse
 
-from granp.cli_args import add_budget_arguments, add_trainer_arguments, budget_options, seed, trainer_options
-from granp.config import BENCHMARK_BUDGET
+from granp.commands.args import add_budget_arguments, add_trainer_arguments, budget_options, seed, trainer_options
+from granp.training.config import BENCHMARK_BUDGET
 
 
 def _int_list(text: str) -> list[int]:
@@ -37,8 +37,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> None:
     from pathlib import Path
 
-    from granp.progress import say
-    from granp.sweep import run_sweep, sweep_figure
+    from granp.core.progress import say
+    from granp.experiments.sweep import run_sweep
+    from granp.plots.sweep import sweep_figure
 
     sweep = run_sweep(args.data, args.hidden, args.heads, args.out, budget_options(args), args.seed,
                       trainer=trainer_options(args), log=say, progress=not args.quiet)  # fmt: skip

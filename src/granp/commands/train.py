@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from granp.cli_args import (
+from granp.commands.args import (
     add_budget_arguments,
     add_trainer_arguments,
     budget_options,
@@ -50,13 +50,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> None:
-    from granp.config import TrainConfig
+    from granp.training.config import TrainConfig
     from granp.training.train import train
 
     cfg = TrainConfig.load(args.config, max_epochs=args.max_epochs, max_minutes=args.max_minutes, seed=args.seed,
                            checkpoint_every_n_steps=args.checkpoint_every, **budget_options(args), **trainer_options(args))  # fmt: skip
     if args.init:
-        from granp.training.init import init_config
+        from granp.training.finetune import init_config
 
         cfg = init_config(cfg, args.init)
     best = train(args.data, args.out, cfg, resume=args.resume, progress=not args.quiet)

@@ -14,7 +14,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> None:
-    from granp.datasets.prepared import PreparedData
+    from granp.data.prepared import PreparedData
 
     data = PreparedData(args.dir)
     data.verify()

@@ -16,7 +16,7 @@ from __future__ import annotations
 import torch
 from torch import nn
 
-from granp.datasets.protocol import FT
+from granp.core.protocol import FT
 
 LANE_WIDTH_M = 3.75
 LON_CELLS, LANES = 13, 3

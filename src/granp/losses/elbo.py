@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import torch
 
-from granp.distributions import BivariateGaussian
+from granp.core.distributions import BivariateGaussian
 
 
 def elbo_loss(

@@ -16,7 +16,7 @@ import numpy as np
 import torch
 import torchmetrics
 
-from granp.datasets.protocol import FT, LAT_KEEP
+from granp.core.protocol import FT, LAT_KEEP
 
 HORIZONS_S = [1, 2, 3, 4, 5]
 MANEUVERS = ("lane_keep", "lane_change")  # the groups of `by_maneuver`, by the truth's lateral manoeuvre

@@ -1,6 +1,6 @@
 """What every registered model offers the harness (training, evaluation, benchmark, report, API).
 
-The harness (granp.training, granp.evaluate, granp.benchmark, granp.report, granp.api,
+The harness (granp.training, granp.evaluation.evaluate, granp.experiments.benchmark, granp.experiments.report, granp.serving.predictor,
 the plots) calls a model only through `TrajectoryModel`: the class attributes say what
 a model can do, the methods are what the harness calls. A model is built by
 granp.models.registry.build_model as `cls(options, stats, protocol)` (plus the context
@@ -27,7 +27,7 @@ class TrajectoryModel(nn.Module):
     # velocity), so `granp train` refuses it and evaluate/benchmark fit it on the training split.
     needs_training: ClassVar[bool] = True
     # True: __init__ takes a fourth argument, the context source the harness builds
-    # (granp.datasets.context.context_source).
+    # (granp.data.context.context_source).
     takes_context_source: ClassVar[bool] = False
     # True: `graph_attention(batch)` gives the target's graph attention (Fig. 3).
     has_graph_attention: ClassVar[bool] = False
@@ -40,10 +40,12 @@ class TrajectoryModel(nn.Module):
     # The validation figure that selects best.ckpt and drives early stopping: (logged name, "min" | "max").
     monitor: ClassVar[tuple[str, str]] = ("val_nll_nats_m", "min")
     # False: the prediction's spread is a Gaussian fitted to samples, not the model's own likelihood
-    # (S-GAN): its NLL and coverage are computed but tables show none (granp.table).
+    # (S-GAN): its NLL and coverage are computed but tables show none (granp.evaluation.table).
     has_likelihood: ClassVar[bool] = True
     # A line every evaluation records about how the model predicts (its "note"), or None.
     note: ClassVar[str | None] = None
+    # Labels of the model's own evaluation figures (`evaluation_extras` keys -> what tables call them).
+    extra_figures: ClassVar[dict[str, str]] = {}
 
     def register_history_stats(self, stats: dict) -> None:
         """The training split's history z-score statistics as buffers, so they travel in the checkpoint."""
@@ -63,7 +65,7 @@ class TrajectoryModel(nn.Module):
     def make_loader(self, split, batch_size: int, training: bool, seed: int = 0, num_workers: int = 0,
                     drop_last: bool = False):  # fmt: skip
         """Batches of `split`: shuffled with `seed` for training, in order otherwise."""
-        from granp.datasets.prepared import make_loader
+        from granp.data.loaders import make_loader
 
         return make_loader(split, batch_size, training, seed, num_workers, drop_last)
 

@@ -36,14 +36,14 @@ from dataclasses import dataclass
 import torch
 import torch.nn.functional as F
 
-from granp.distributions import GaussianMixture
-from granp.errors import GranpError
+from granp.core.distributions import GaussianMixture
+from granp.core.errors import GranpError
+from granp.core.options import at_least, check_types, positive
 from granp.layers.lstm_encoder import TrackEncoder, apply_valid
 from granp.layers.maneuver_decoder import ManeuverDecoder
 from granp.layers.social_pooling import LANE_WIDTH_M, ConvSocialPooling, social_tensor
 from granp.models.base import TrajectoryModel
 from granp.models.decoding import Decoding, check_decoding
-from granp.options import at_least, check_types, positive
 
 
 @dataclass

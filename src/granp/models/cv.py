@@ -12,7 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from granp.distributions import BivariateGaussian
+from granp.core.distributions import BivariateGaussian
 from granp.models.base import TrajectoryModel
 
 
@@ -49,7 +49,7 @@ class CVOptions:
 
 class ConstantVelocity(TrajectoryModel):
     """Registered as `cv`. Nothing is learnt by gradient steps: `setup_training` fits the spread on
-    the training split of the set it is evaluated on (granp.evaluate does this before every evaluation)."""
+    the training split of the set it is evaluated on (granp.evaluation.evaluate does this before every evaluation)."""
 
     Options = CVOptions
     needs_training = False

@@ -17,7 +17,7 @@ import torch
 from torch import nn
 from torch.nn import functional as F
 
-from granp.distributions import BivariateGaussian
+from granp.core.distributions import BivariateGaussian
 
 SPREAD_FROM = ("all", "h_z")
 

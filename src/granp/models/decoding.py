@@ -26,8 +26,8 @@ from __future__ import annotations
 import torch
 from torch import nn
 
-from granp.distributions import BivariateGaussian
-from granp.errors import GranpError
+from granp.core.distributions import BivariateGaussian
+from granp.core.errors import GranpError
 from granp.models.cv import cv_extrapolation, residual_cov, sample_batches
 
 DECODINGS = ("absolute", "absolute_per_step", "displacement", "cv_residual")

@@ -1,11 +1,11 @@
 """GRANP: the recurrent graph embedding, deterministic and latent paths, Gaussian decoder.
 
 Three readings of the context set (option `context`; the harness builds the context
-source, granp.datasets.context, and passes it in):
+source, granp.data.context, and passes it in):
 
 - `paper`: pairs of training vehicles drawn at random (at training from the batch,
   at evaluation a fixed set stored in the checkpoint), as the paper reads it;
-- `scene`: the causal context of each target's own scene (granp.datasets.scenes,
+- `scene`: the causal context of each target's own scene (granp.data.scenes,
   granp.models.scene_context): windows of the vehicles around it over the last
   seconds, with their observed errors against constant velocity; one z per scene;
 - `similar`: each target's k training pairs nearest to its history, read as windows
@@ -14,24 +14,23 @@ source, granp.datasets.context, and passes it in):
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import torch
 
-from granp.distributions import BivariateGaussian
-from granp.errors import GranpError
+from granp.core.distributions import BivariateGaussian
+from granp.core.errors import GranpError
 from granp.losses.elbo import elbo_loss
 from granp.models.base import TrajectoryModel
-from granp.models.decoder import SPREAD_FROM, GaussianDecoder
-from granp.models.decoding import Decoding, check_decoding
+from granp.models.decoder import GaussianDecoder
+from granp.models.decoding import Decoding
 from granp.models.deterministic_path import DeterministicPath
 from granp.models.embedding import RecurrentGraphEmbedding
+from granp.models.granp_compat import upgrade_state
+from granp.models.granp_evaluation import ZSampleNLL, split_average
+from granp.models.granp_options import ABLATIONS, GranpOptions
 from granp.models.latent_path import LatentPath
 from granp.models.scene_context import SceneAttention, SceneLatent, WindowEncoder, offset_features
-from granp.options import at_least, check_types, positive, require
-
-ABLATIONS = ("deterministic", "latent", "context")
 
 
 @dataclass
@@ -56,83 +55,12 @@ class SceneRepresentation:
     e_latent: torch.Tensor  # [n, hidden]: the windows as the latent path encodes them
 
 
-@dataclass
-class GranpOptions:
-    hidden: int = 64  # paper: 64
-    heads: int = 4  # paper's sensitivity grid: 2, 4, 8
-    sigma_floor: float = 0.05  # lower bound of the predicted sigma, in units of the decoder's scale
-    z_sigma_min: float = 0.1  # lower bound of sigma of q(z | .)
-    decoding: str = (
-        "cv_residual"  # absolute (the paper) | absolute_per_step | displacement | cv_residual (granp.models.decoding)
-    )
-    context_size: int = 32  # context pairs per training batch (taken from the same training batch)
-    eval_context_size: int = 256  # fixed context set from the training split for validation and evaluation
-    z_samples: int = 8  # z samples for the sample-averaged NLL at evaluation
-    kl_weight: float = 1.0
-    # Weight of a second NLL term: the prediction with z at the mean of q(z | C), the one evaluation makes.
-    # The ELBO alone fits the decoder with z ~ q(z | C u T), which has seen the targets' futures, so with an
-    # informative latent path (KL of nats per scene) its spread is too narrow once those futures are unknown.
-    prior_nll_weight: float = 1.0  # 1.0 won on validation (README "Training for the prediction evaluation makes")
-    context: str = "scene"  # paper | scene | similar (see the module docstring); scene won on validation
-    scene_window_s: float = 10.0  # scene: reference steps of the windows reach this far back from t
-    scene_ref_every_s: float = 2.0  # scene: spacing of the reference steps
-    scene_range_m: float = 100.0  # scene: a target attends to windows within this longitudinal distance
-    scene_max_pairs: int = 256  # scene: windows per scene at most
-    scene_targets: int = 16  # scene: targets per scene in a training batch at most
-    similar_k: int = 32  # similar: nearest training pairs per target
-    similar_bank: int = 8192  # similar: training pairs in the bank (stored in the checkpoint)
-    # scene / similar: which paths read the windows' observed constant-velocity residuals: "both", or
-    # "latent" (the deterministic path then sees where the windows' vehicles were and went before k, not
-    # their errors, so how predictable traffic is now reaches the decoder through z alone)
-    residuals_to: str = "both"
-    # which inputs the decoder's spread reads: "all" ([r*, H, z], as its mean), or "h_z" (H and z: what the
-    # context says about how unpredictable traffic is now reaches the spread through z alone)
-    spread_from: str = "h_z"
-    # scene: the deterministic path reads only the windows whose reference step is at most this many seconds
-    # before t (None: all of scene_window_s); the latent path still pools them all, so how traffic here
-    # deviated from constant velocity over the whole window (the older windows' 5 s futures) reaches the
-    # decoder through z alone, while r* reads where the vehicles around the target are and what they just did
-    deterministic_window_s: float | None = None
-
-    def __post_init__(self):
-        check_types(self)
-        at_least(self, 1, "hidden", "heads", "context_size", "eval_context_size", "z_samples", "scene_max_pairs",
-                 "scene_targets", "similar_k", "similar_bank")  # fmt: skip
-        positive(self, "sigma_floor", "z_sigma_min", "scene_window_s", "scene_ref_every_s", "scene_range_m")
-        require(self, "kl_weight", self.kl_weight >= 0, "0 or positive")
-        require(self, "prior_nll_weight", self.prior_nll_weight >= 0, "0 or positive")
-        require(self, "heads", self.hidden % self.heads == 0, f"a divisor of hidden ({self.hidden})")
-        check_decoding(self.decoding)
-        require(self, "spread_from", self.spread_from in SPREAD_FROM, f"one of {', '.join(SPREAD_FROM)}")
-        w = self.deterministic_window_s
-        require(self, "deterministic_window_s", w is None or w > 0, "positive or null")
-
-    # Options whose default changed (spread_from h_z and scene_range_m 100 won on validation, README "Shipped
-    # checkpoint"), with the value a checkpoint saved before meant: its options list every value then in use,
-    # so one that lacks a key was saved before the key existed and used this value
-    SAVED_BEFORE = {"spread_from": "all", "scene_range_m": 300.0, "prior_nll_weight": 0.0}
-
-    @staticmethod
-    def upgrade(values: dict) -> dict:
-        """Options as configs and checkpoints from before `decoding` wrote them: `cv_prior: true` is
-        `decoding: cv_residual`, `cv_prior: false` the paper's `decoding: absolute`."""
-        if "cv_prior" not in values:
-            return values
-        values = dict(values)
-        old = values.pop("cv_prior")
-        if not isinstance(old, bool):
-            raise GranpError(f"option 'cv_prior': expected bool, got {old!r}")
-        if "decoding" in values:
-            raise GranpError("option 'cv_prior' is the old name of 'decoding': give only 'decoding'")
-        values["decoding"] = "cv_residual" if old else "absolute"
-        return values
-
-
 class GRANP(TrajectoryModel):
     Options = GranpOptions
     takes_context_source = True  # the harness passes one in (granp.models.registry.build_model)
     has_graph_attention = True
     ablations = ABLATIONS
+    extra_figures = {"nll_zsamples_nats_m": "NLL of the mixture over z samples (nats, m)"}
 
     def __init__(self, options: GranpOptions, stats: dict, protocol, context_source):
         super().__init__()
@@ -145,7 +73,7 @@ class GRANP(TrajectoryModel):
         self.fut_steps, self.dt = fut_steps, 1.0 / protocol.rate_hz
         self.register_history_stats(stats)
         self.decoding = Decoding(o.decoding, stats, protocol)
-        self.register_load_state_dict_pre_hook(_upgrade_state)
+        self.register_load_state_dict_pre_hook(upgrade_state)
         self.embedding = RecurrentGraphEmbedding(4, hidden, heads, hist_steps, fut_steps)
         if o.context == "paper":
             self.deterministic = DeterministicPath(hidden, 2, heads)
@@ -184,7 +112,7 @@ class GRANP(TrajectoryModel):
 
     def make_loader(self, split, batch_size: int, training: bool, seed: int = 0, num_workers: int = 0,
                     drop_last: bool = False):  # fmt: skip
-        """Batches as the context source serves them (see granp.datasets.context)."""
+        """Batches as the context source serves them (see granp.data.context)."""
         return self.context_source.loader(split, batch_size, training, seed, num_workers, drop_last, self.ablation)
 
     def setup_training(self, train_split, seed: int) -> None:
@@ -400,81 +328,5 @@ class GRANP(TrajectoryModel):
             draws = [self.context_source.draw(train_split, seed + 10_000 + i) for i in range(16)]
             self.ablation_value = torch.stack([self.encode_context(c).prior.mean for c in draws]).mean(0)
         elif kind is not None:
-            total, count = 0.0, 0
-            for batch in self.make_loader(split, batch_size, training=False):
-                h = self.embed(batch)
-                if kind == "latent":
-                    z = self.encode_scene(batch).prior.mean  # whole scenes per batch: each scene once
-                    total, count = total + z.sum(0), count + len(z)
-                else:
-                    r = (
-                        self.scene_r(batch, h, self.encode_scene(batch))
-                        if self.scene
-                        else self.deterministic(h, self.context().h, self.context().r)
-                    )
-                    total, count = total + r.sum(0), count + len(r)
-            self.ablation_value = total / count
+            self.ablation_value = split_average(self, kind, split, batch_size)
         self.ablation = kind
-
-
-def _upgrade_state(module, state_dict, prefix, *_):
-    """Checkpoints from before `decoding` (option cv_prior) kept its statistics on GRANP itself:
-    fut_mean, fut_std and residual_scale (the constant-velocity residual RMS, fitted whatever cv_prior)."""
-    if prefix + "residual_scale" not in state_dict:
-        return
-    scale, d = state_dict.pop(prefix + "residual_scale"), prefix + "decoding."
-    for name in ("fut_mean", "fut_std"):
-        state_dict[d + name] = state_dict.pop(prefix + name)
-    state_dict[d + "cv_scale"] = scale
-    state_dict[d + "spread"] = scale if module.decoding.kind == "cv_residual" else module.decoding.spread.clone()
-    for name in ("step_mean", "step_std", "per_step_mean"):  # decodings those checkpoints could not have
-        state_dict[d + name] = getattr(module.decoding, name).clone()
-
-
-class EqualMixture:
-    """Equal-weight mixture of Gaussians (one per z sample); its mean is the first part's."""
-
-    def __init__(self, parts: list[BivariateGaussian]):
-        self.parts, self.mean = parts, parts[0].mean
-
-    def nll(self, y: torch.Tensor) -> torch.Tensor:
-        logp = torch.stack([-p.nll(y) for p in self.parts])
-        return -(torch.logsumexp(logp, 0) - math.log(len(self.parts)))
-
-    def inside(self, y: torch.Tensor) -> torch.Tensor:
-        return self.parts[0].inside(y)
-
-
-class ZSampleNLL:
-    """Evaluation extra: NLL of the mixture over z ~ q(z | context), beside the z-at-mean figures."""
-
-    def __init__(self, model: GRANP, rate_hz: int, seed: int):
-        from granp.metrics.trajectory import TrajectoryMetrics
-
-        self.model, self.metrics = model, TrajectoryMetrics(rate_hz)
-        self.gen = torch.Generator().manual_seed(seed)
-
-    def update(self, batch: dict) -> None:
-        parts = self.model.predict_samples(batch, self.model.options.z_samples, self.gen)
-        self.metrics.update(EqualMixture(parts), batch["fut"], batch)
-
-    def compute(self) -> dict:
-        o = self.model.options
-        if o.context == "similar":
-            context = f"each target's {o.similar_k} nearest of {o.similar_bank} training-split pairs (by history)"
-        elif self.model.scene:
-            context = (f"each scene's causal context: windows of every vehicle of the recording and direction at "
-                       f"reference steps every {o.scene_ref_every_s:g} s over the last {o.scene_window_s:g} s, "
-                       f"no state after t, attended within +-{o.scene_range_m:g} m")  # fmt: skip
-        else:
-            context = f"{len(self.model.eval_context['hist'])} training-split pairs stored in the checkpoint"
-        return {
-            "nll_zsamples_nats_m": self.metrics.compute()["nll_nats_m"],
-            "context": o.context,
-            "ablation": self.model.ablation,
-            "note": (
-                "rmse_m, nll_nats_m, coverage95: the decoder's Gaussian with z at the mean of q(z | context); "
-                f"nll_zsamples_nats_m: NLL of the equal-weight mixture over {o.z_samples} z ~ q(z | context); "
-                f"context: {context}"
-            ),
-        }

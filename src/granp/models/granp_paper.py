@@ -12,7 +12,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from granp.models.granp import GRANP, GranpOptions
+from granp.models.granp import GRANP
+from granp.models.granp_options import GranpOptions
 
 
 @dataclass

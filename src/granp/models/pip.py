@@ -18,7 +18,7 @@ encoding and its fused one (224), with MSE pre-training then NLL plus the manoeu
 cross-entropies (code: 5 + 10 epochs, Adam 1e-3, batch 64, clipping at 10;
 granp/configs/pip.yaml).
 
-The ego (granp.datasets.ego): the target's nearest grid neighbour whose recorded future
+The ego (granp.data.ego): the target's nearest grid neighbour whose recorded future
 is fully present; its recorded future is the plan, as the authors do on highD. A sample
 without one gets an empty plan grid (`ego_mask` false).
 
@@ -45,10 +45,10 @@ from dataclasses import dataclass
 import torch
 from torch import nn
 
+from granp.core.options import at_least, check_types, positive
 from granp.layers.lstm_encoder import apply_valid
 from granp.models.cslstm import INPUTS, GridLSTM, check_inputs
 from granp.models.decoding import check_decoding
-from granp.options import at_least, check_types, positive
 
 
 @dataclass
@@ -197,7 +197,7 @@ class PiP(GridLSTM):
         return out[torch.arange(len(out)), :, cell[:, 0, 0], cell[:, 0, 1]]
 
     def prediction_set(self, split):
-        from granp.datasets.ego import EgoSet
+        from granp.data.ego import EgoSet
 
         return split if isinstance(split, EgoSet) else EgoSet(split)
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from dataclasses import fields
 
-from granp.errors import GranpError
+from granp.core.errors import GranpError
 
 
 def _models() -> dict:
@@ -56,7 +56,7 @@ def model_options(name: str, values: dict):
     if unknown:
         raise GranpError(f"model '{name}' has no option '{unknown[0]}' (known: {', '.join(sorted(known))})")
     try:
-        return cls(**values)  # an option dataclass checks its own values (granp.options)
+        return cls(**values)  # an option dataclass checks its own values (granp.core.options)
     except GranpError as exc:
         raise GranpError(f"model '{name}': {exc}") from None
 
@@ -65,7 +65,7 @@ def build_model(name: str, options, stats: dict, protocol):
     """A model as the harness builds it: with what it is given from outside (GRANP: its context source)."""
     cls = model_class(name)
     if cls.takes_context_source:
-        from granp.datasets.context import context_source
+        from granp.data.context import context_source
 
         return cls(options, stats, protocol, context_source(options, protocol))
     return cls(options, stats, protocol)

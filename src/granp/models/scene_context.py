@@ -1,6 +1,6 @@
 """GRANP's neural process over a scene context (`context: scene`).
 
-Each window (see granp.datasets.scenes) is encoded once per scene, in its own frame:
+Each window (see granp.data.scenes) is encoded once per scene, in its own frame:
 its normalised history and its observed constant-velocity residuals (what the future
 did against constant velocity, the part that tells how unpredictable traffic is now)
 with their mask. An MLP over the flattened window replaces the paper's Conv-MLP: a
@@ -70,7 +70,7 @@ class WindowEncoder(nn.Module):
 class SceneWindows:
     """The encoded windows of S scenes [S, M, hidden] as each target of `scene` [B] reads them.
 
-    With each target's `slot` among its scene's targets (batches from granp.datasets.scenes carry it),
+    With each target's `slot` among its scene's targets (batches from granp.data.scenes carry it),
     a product runs once per scene over all its targets ([S, slots x R, ...]) and no target copies its
     scene's windows. Without it (a traced graph, granp export: the slot count is data-dependent) each
     target gathers its scene's windows: the same products, with more memory moved.

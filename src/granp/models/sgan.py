@@ -51,15 +51,14 @@ generator's adversarial term scores the last of the k futures, as the code; the 
 ReLU (the code's MLP ends in one, which keeps every logit >= 0); noise of the evaluation
 and the validation ADE from a generator seeded with `sample_seed` at every call.
 
-Evaluation extras (granp.models.sgan.SGANExtras, keys of the evaluation JSON): min_of_k_ade_m,
+Evaluation extras (granp.models.sgan_evaluation.SGANExtras, keys of the evaluation JSON): min_of_k_ade_m,
 min_of_k_fde_m, min_of_k_rmse_m, rmse_mean_of_k_m, nll_fitted_gaussian_nats_m, sgan_samples_k,
 inference_ms_per_1000_k_samples, inference_ms_per_1000_one_sample. `has_likelihood` is False:
-tables show its NLL and coverage as "-" (granp.table), as the paper's Table I.
+tables show its NLL and coverage as "-" (granp.evaluation.table), as the paper's Table I.
 """
 
 from __future__ import annotations
 
-import time
 from dataclasses import dataclass
 
 import numpy as np
@@ -67,12 +66,13 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from granp.distributions import BivariateGaussian
+from granp.core.distributions import BivariateGaussian
+from granp.core.options import at_least, check_types, positive, require
 from granp.layers.lstm_encoder import TrackEncoder, apply_valid
 from granp.models.base import TrajectoryModel
 from granp.models.cslstm import check_inputs
 from granp.models.decoding import Decoding, check_decoding
-from granp.options import at_least, check_types, positive, require
+from granp.models.sgan_evaluation import SGANExtras
 
 
 @dataclass
@@ -141,6 +141,16 @@ class FittedGaussian(BivariateGaussian):
 
 
 class SGAN(TrajectoryModel):
+    extra_figures = {
+        "rmse_mean_of_k_m": "RMSE of the mean of K samples (m)",
+        "min_of_k_rmse_m": "min-of-K RMSE (m)",
+        "nll_fitted_gaussian_nats_m": "NLL of the Gaussian fitted to K samples (nats, m)",
+        "min_of_k_ade_m": "min-of-K ADE, 0-5 s (m)",
+        "min_of_k_fde_m": "min-of-K FDE, 5 s (m)",
+        "sgan_samples_k": "K (samples per target)",
+        "inference_ms_per_1000_k_samples": "inference, K samples, timed by the model (ms per 1000 samples)",
+        "inference_ms_per_1000_one_sample": "inference, one sample, timed by the model (ms per 1000 samples)",
+    }
     Options = SGANOptions
     adversarial = True  # trained by granp.training.lit_gan.AdversarialLitModel
     has_likelihood = False  # its NLL and coverage are a fitted Gaussian's: tables show none, as the paper
@@ -285,61 +295,3 @@ class SGAN(TrajectoryModel):
         cov = cov + self.options.var_floor_m2 * torch.eye(2, device=cov.device)
         g = BivariateGaussian.from_cov(mean, cov)
         return FittedGaussian(g.mean, g.sigma, g.rho, samples)
-
-
-class SGANExtras:
-    """Evaluation extra: min-of-K figures and timings from the same K draws as `predict`."""
-
-    def __init__(self, model: SGAN, rate_hz: int):
-        from granp.metrics.trajectory import horizon_steps
-
-        self.model, self.steps = model, horizon_steps(rate_hz)
-        self.k = model.options.eval_samples
-        self.sq_mean, self.sq_min, self.nll, self.ade, self.fde = [], [], [], [], []
-        self.n, self.t_k, self.t_1 = 0, 0.0, 0.0
-
-    @torch.no_grad()
-    def update(self, batch: dict) -> None:
-        m, s = self.model, self.steps
-        t0 = time.perf_counter()
-        samples = m.sample(batch, self.k, m.generator())
-        fitted = m.fit_gaussian(samples)
-        t1 = time.perf_counter()
-        m.sample(batch, 1, m.generator())
-        t2 = time.perf_counter()
-        self.t_k += t1 - t0
-        self.t_1 += t2 - t1
-        fut = batch["fut"]
-        sq = ((samples - fut) ** 2).sum(-1)  # [K, B, T]
-        err = sq.sqrt()
-        self.sq_mean.append(((samples.mean(0) - fut) ** 2).sum(-1)[:, s].double())
-        self.sq_min.append(sq[:, :, s].min(0).values.double())
-        self.nll.append(fitted.nll(fut)[:, s].double())
-        self.ade.append(err.mean(-1).min(0).values.double())
-        self.fde.append(err[:, :, -1].min(0).values.double())
-        self.n += len(fut)
-
-    def compute(self) -> dict:
-        cat = torch.cat
-        k = self.k
-        return {
-            "sgan_samples_k": k,
-            "rmse_mean_of_k_m": cat(self.sq_mean).mean(0).sqrt().round(decimals=4).tolist(),
-            "min_of_k_rmse_m": cat(self.sq_min).mean(0).sqrt().round(decimals=4).tolist(),
-            "min_of_k_ade_m": round(cat(self.ade).mean().item(), 4),
-            "min_of_k_fde_m": round(cat(self.fde).mean().item(), 4),
-            "nll_fitted_gaussian_nats_m": cat(self.nll).mean(0).round(decimals=4).tolist(),
-            "inference_ms_per_1000_k_samples": round(1e6 * self.t_k / self.n, 2),
-            "inference_ms_per_1000_one_sample": round(1e6 * self.t_1 / self.n, 2),
-            "note": (
-                f"S-GAN has no likelihood: rmse_m, nll_nats_m and coverage95 are those of the Gaussian fitted per step "
-                f"to K={k} generated futures (their mean and covariance); rmse_mean_of_k_m: RMSE of the mean of the "
-                f"K futures (the same as rmse_m); min_of_k_rmse_m: per horizon, the RMSE of the closest of the K "
-                f"futures at that horizon; min_of_k_ade_m / min_of_k_fde_m: displacement error over all 25 steps / "
-                f"at 5 s of the closest of the K futures (chosen separately for each, as the S-GAN paper's best-of-K); "
-                f"nll_fitted_gaussian_nats_m: NLL of the fitted Gaussian (the same as nll_nats_m); "
-                f"inference_ms_per_1000_k_samples / _one_sample: time of drawing K futures (and fitting) / one future, "
-                f"per 1000 targets; the K draws are the same as the main table's (noise seeded with "
-                f"sample_seed={self.model.options.sample_seed} per batch)"
-            ),
-        }

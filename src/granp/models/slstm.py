@@ -21,11 +21,11 @@ from dataclasses import dataclass
 import torch
 from torch import nn
 
-from granp.distributions import BivariateGaussian
+from granp.core.distributions import BivariateGaussian
+from granp.core.options import at_least, check_types, positive
 from granp.layers.social_pooling import LANE_WIDTH_M, LANES, LON_CELLS
 from granp.models.cslstm import GridLSTM, check_inputs
 from granp.models.decoding import check_decoding
-from granp.options import at_least, check_types, positive
 
 
 @dataclass

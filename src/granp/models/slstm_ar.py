@@ -38,12 +38,12 @@ from dataclasses import dataclass
 import torch
 from torch import nn
 
-from granp.distributions import BivariateGaussian
+from granp.core.distributions import BivariateGaussian
+from granp.core.options import at_least, check_types, positive
 from granp.layers.lstm_encoder import apply_valid
 from granp.layers.social_pooling import LANE_WIDTH_M, LANES, LON_CELLS, lane_grid_index, scatter_grid
 from granp.models.base import TrajectoryModel
 from granp.models.decoding import Decoding, check_decoding
-from granp.options import at_least, check_types, positive
 
 
 @dataclass

@@ -6,8 +6,8 @@ from pathlib import Path
 
 import numpy as np
 
-from granp.datasets.prepared import make_loader
-from granp.datasets.protocol import LAT_KEEP, LAT_LEFT, LAT_RIGHT, LON_BRAKE
+from granp.core.protocol import LAT_KEEP, LAT_LEFT, LAT_RIGHT, LON_BRAKE
+from granp.data.loaders import make_loader
 from granp.metrics.calibration import CoverageCurve
 from granp.metrics.trajectory import HORIZONS_S, horizon_steps, squared_error
 from granp.plots.common import pyplot, save_figure

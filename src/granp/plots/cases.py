@@ -6,9 +6,9 @@ from pathlib import Path
 
 import numpy as np
 
-from granp.datasets.protocol import LAT_KEEP
-from granp.distributions import CHI2_2DOF_95
-from granp.errors import GranpError
+from granp.core.distributions import CHI2_2DOF_95
+from granp.core.errors import GranpError
+from granp.core.protocol import LAT_KEEP
 from granp.plots.common import parse_sample_id, pyplot, sample_label, save_figure
 
 CASES = ("lane-change", "straight")

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from granp.errors import GranpError
+from granp.core.errors import GranpError
 
 
 def pyplot():
@@ -18,7 +18,7 @@ def pyplot():
 
 def save_figure(fig, out_stem: str | Path) -> list[Path]:
     """Write `out_stem`.png and .svg (each to a temporary name, then renamed); returns both paths."""
-    from granp.atomic import atomic_path
+    from granp.core.atomic import atomic_path
 
     out_stem = Path(out_stem)
     out_stem.parent.mkdir(parents=True, exist_ok=True)

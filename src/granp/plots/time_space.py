@@ -12,9 +12,9 @@ from pathlib import Path
 
 import numpy as np
 
-from granp.atomic import atomic_path
-from granp.datasets.highd import Recording
-from granp.errors import GranpError
+from granp.core.atomic import atomic_path
+from granp.core.errors import GranpError
+from granp.io.highd import Recording
 from granp.plots.common import pyplot
 
 POINTS_PER_SECOND = 5  # per vehicle; 25 Hz would draw each track five times over

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import numpy as np
 
-from granp.distributions import CHI2_2DOF_95
+from granp.core.distributions import CHI2_2DOF_95
 from granp.plots.common import ids_of, pyplot, sample_label, save_figure
 
 

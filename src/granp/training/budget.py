@@ -1,6 +1,6 @@
 """How long a run trains, the same way for every model: optimiser steps, training samples seen, early stopping.
 
-A TrainConfig's budget (granp.config.BUDGET_KEYS): `max_steps` optimiser steps,
+A TrainConfig's budget (granp.training.config.BUDGET_KEYS): `max_steps` optimiser steps,
 `max_samples` training target samples seen, `max_epochs`, `max_minutes`, and early
 stopping after `patience` validation checks without a better monitored value
 (validation each time another `val_every_n_samples` training samples were seen, so
@@ -13,8 +13,8 @@ from __future__ import annotations
 
 from lightning.pytorch.callbacks import Callback, EarlyStopping
 
-from granp.config import BENCHMARK_BUDGET, BUDGET_KEYS
-from granp.errors import GranpError
+from granp.core.errors import GranpError
+from granp.training.config import BENCHMARK_BUDGET, BUDGET_KEYS
 
 # What `granp benchmark` and `granp sweep` set for every run: the budget and the validation interval.
 BUDGET_ARGS = (*BUDGET_KEYS, "val_every_n_samples")
@@ -22,7 +22,7 @@ BUDGET_ARGS = (*BUDGET_KEYS, "val_every_n_samples")
 
 def full_budget(budget: dict | None) -> dict:
     """Every budget key (BUDGET_ARGS) with its value: those given, the rest None (no such limit); None:
-    granp.config.BENCHMARK_BUDGET. Benchmark and sweep give every run this budget, whatever its config file says."""
+    granp.training.config.BENCHMARK_BUDGET. Benchmark and sweep give every run this budget, whatever its config file says."""
     budget = dict(BENCHMARK_BUDGET if budget is None else budget)
     unknown = sorted(set(budget) - set(BUDGET_ARGS))
     if unknown:

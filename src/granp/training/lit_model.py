@@ -10,7 +10,7 @@ from __future__ import annotations
 import lightning as L
 import torch
 
-from granp.datasets.protocol import Protocol
+from granp.core.protocol import Protocol
 from granp.metrics.trajectory import TrajectoryMetrics
 from granp.models.registry import build_model, model_options, saved_options
 

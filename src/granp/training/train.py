@@ -12,27 +12,17 @@ from lightning.fabric.utilities.exceptions import MisconfigurationException
 from lightning.pytorch.callbacks import ModelCheckpoint
 from lightning.pytorch.loggers import CSVLogger, TensorBoardLogger
 
-from granp.config import TrainConfig
-from granp.datasets.datamodule import PreparedDataModule
-from granp.errors import GranpError
+from granp.core.errors import GranpError
+from granp.data.datamodule import PreparedDataModule
 from granp.models.registry import model_class
-from granp.runs import (
-    BEST,
-    CHECKPOINTS,
-    LAST,
-    ResumePoints,
-    StepSeeds,
-    TrainingInterrupted,
-    atomic_checkpoint_io,
-    check_new_run,  # fmt: skip
-    check_resumable,
-    mark_finished,
-    write_run,
-)
 from granp.training.budget import budget_callbacks, trainer_budget, used
-from granp.training.init import init_stats, load_init_weights
+from granp.training.callbacks import ResumePoints, StepSeeds, TrainingInterrupted
+from granp.training.checkpoints import atomic_checkpoint_io
+from granp.training.config import TrainConfig
+from granp.training.finetune import init_stats, load_init_weights
 from granp.training.lit_gan import AdversarialLitModel
 from granp.training.lit_model import LitModel
+from granp.training.run_folder import BEST, CHECKPOINTS, LAST, check_new_run, check_resumable, mark_finished, write_run
 
 
 def quiet_lightning() -> None:
@@ -86,7 +76,7 @@ def train(data: str | Path, out: str | Path, cfg: TrainConfig, resume: bool = Fa
 
     Everything is checked (options, data, model construction, the run folder) before
     anything is written, so a failed start leaves `out` as it was. Training is exact
-    to resume: see granp.runs (StepSeeds, ResumePoints) and ResumableLoader.
+    to resume: see granp.training.callbacks (StepSeeds, ResumePoints) and ResumableLoader.
     """
     out = Path(out)
     quiet_lightning()
