@@ -186,6 +186,7 @@ def trained(tiny_prepared, tmp_path_factory):
     return out
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", BASELINES)
 def test_save_and_load(name, trained, data):
     best = trained[name]
@@ -205,6 +206,7 @@ def test_save_and_load(name, trained, data):
     torch.testing.assert_close(fresh.predict(batch).mean, pred.mean)
 
 
+@pytest.mark.slow
 def test_evaluate_baselines(trained, tiny_prepared):
     for name in ("cslstm", "sgan"):
         r = evaluate(name, tiny_prepared, "test", trained[name], seed=0)
@@ -220,6 +222,7 @@ def test_evaluate_baselines(trained, tiny_prepared):
             assert "fitted" in r["note"]
 
 
+@pytest.mark.slow
 def test_report_and_plots_serve_a_baseline_run_or_refuse_in_one_line(trained, tiny_prepared, tmp_path, capsys):
     import shutil
 

@@ -122,6 +122,7 @@ def test_benchmark_json_means_and_stds_over_seeds(bench):
         assert yaml.safe_load((run / "config.yaml").read_text())["max_steps"] == 3
 
 
+@pytest.mark.slow
 def test_benchmark_reuses_resumes_and_redoes_only_what_changed(bench, tiny_prepared, tiny_configs, monkeypatch, capsys):
     seed0, seed1 = bench / "runs" / "slstm" / "seed0", bench / "runs" / "slstm" / "seed1"
     before = {

@@ -16,6 +16,8 @@ from granp.data.loaders import EpochShuffle, ResumableLoader, make_loader, shard
 from granp.data.prepared import PreparedData
 from granp.training.checkpoints import load_checkpoint
 
+pytestmark = [pytest.mark.distributed, pytest.mark.slow]  # two training processes
+
 
 def _batches(loader) -> list[list[int]]:
     return [np.asarray(b).tolist() for b in loader]

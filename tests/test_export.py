@@ -20,7 +20,7 @@ from granp.training.config import TrainConfig
 SHIPPED = Path(__file__).resolve().parents[1] / "checkpoints" / "granp_sim.ckpt"  # scene context
 TOLERANCE = 1e-4
 
-pytestmark = pytest.mark.usefixtures("one_thread")
+pytestmark = [pytest.mark.usefixtures("one_thread"), pytest.mark.slow]  # torch.export and onnxruntime per model
 
 
 def _export(ckpt, out, capsys) -> str:

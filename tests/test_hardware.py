@@ -88,6 +88,7 @@ def test_sweep_and_benchmark_check_hardware_before_any_run(tiny_prepared, tmp_pa
     assert not sweep_out.exists() and not (bench_out / "runs").exists()
 
 
+@pytest.mark.slow
 def test_evaluate_and_predictor_on_a_chosen_device(tiny_run, tmp_path, capsys):
     import json
 

@@ -6,6 +6,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 SRC = Path(__file__).parents[1] / "src"
 
 
@@ -112,6 +114,7 @@ def test_no_module_is_over_350_lines_unless_it_says_why():
     assert long == []
 
 
+@pytest.mark.slow
 def test_every_module_imports_on_its_own():
     # Each module first, with no granp module loaded before it (third-party ones stay loaded, for speed).
     script = (

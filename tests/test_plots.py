@@ -106,6 +106,7 @@ def test_calibration_of_an_exact_gaussian_is_on_the_diagonal():
     assert chi2_2dof(0.95) == pytest.approx(5.991464547, rel=1e-9)
 
 
+@pytest.mark.slow
 def test_sweep_is_resumable(tiny_prepared, tmp_path, capsys):
     argv = [
         "sweep",
@@ -142,6 +143,7 @@ def test_sweep_is_resumable(tiny_prepared, tmp_path, capsys):
     assert "holds a finished run with other options (max_steps)" in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_report_html_is_self_contained(tiny_run, tmp_path):
     import shutil
 

@@ -16,6 +16,8 @@ from granp.data.prepared import PreparedData  # noqa: E402
 from granp.sim.demand import demand_rate  # noqa: E402
 from granp.sim.recordings import DatasetConfig, recording_phases, simulate_dataset  # noqa: E402
 
+pytestmark = [pytest.mark.sim, pytest.mark.slow]  # runs SUMO for every profile
+
 # recorded minutes per test run; congested long enough for the queue to reach the window
 SHORT = {"freeflow": 0.25, "mixed": 0.25, "congested": 1.5}
 

@@ -221,6 +221,7 @@ def _train_steps(model, data, steps=40):
     model.eval()
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("context", ["scene", "similar", "paper"])
 def test_each_ablation_changes_a_trained_toy_model(tiny_prepared, one_thread, context):
     data = PreparedData(tiny_prepared)
@@ -248,6 +249,7 @@ def test_each_ablation_changes_a_trained_toy_model(tiny_prepared, one_thread, co
         torch.testing.assert_close(mean, mean0)  # undone
 
 
+@pytest.mark.slow
 def test_scene_model_through_the_commands(tiny_prepared, tmp_path):
     import yaml
 

@@ -76,6 +76,7 @@ class StepLog(Callback):
             )
 
 
+@pytest.mark.slow
 def test_training_alternates_clips_the_generator_and_keeps_the_best_validation_ade(
     tiny_prepared, tmp_path, monkeypatch
 ):
@@ -96,6 +97,7 @@ def test_training_alternates_clips_the_generator_and_keeps_the_best_validation_a
     assert monitor["monitor"] == "val_ade_m" and np.isfinite(float(monitor["best_model_score"]))
 
 
+@pytest.mark.slow
 def test_an_interrupted_run_resumes_exactly(tiny_prepared, tmp_path, monkeypatch):
     """Both optimisers' states and the D/G turn (from the step count) come back from last.ckpt."""
 

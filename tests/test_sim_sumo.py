@@ -9,6 +9,9 @@ pytest.importorskip("sumo")
 from granp.core.errors import GranpError  # noqa: E402
 from granp.sim import RawTraffic, SimConfig, simulate  # noqa: E402
 
+pytestmark = [pytest.mark.sim, pytest.mark.slow]  # runs SUMO
+
+
 DENSE = SimConfig(minutes=2, seed=3, flow_upper=3300, flow_lower=3300)
 LANES = {1: {2, 3, 4}, 2: {6, 7, 8}}
 

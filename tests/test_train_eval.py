@@ -41,6 +41,7 @@ def test_train_writes_config_checkpoints_and_logs(run):
     } <= cols
 
 
+@pytest.mark.slow
 def test_existing_run_needs_resume_and_resume_continues(run, capsys, tmp_path):
     out = run["out"]
     assert (
@@ -204,6 +205,7 @@ def test_api_recording_matches_prepared_samples(run, tiny_prepared):
     assert got["frames"][0] == frame + 5 and got["frames"][-1] == frame + 125
 
 
+@pytest.mark.slow
 def test_report_has_table_and_figure(run, tmp_path):
     import shutil
 

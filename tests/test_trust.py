@@ -233,6 +233,7 @@ class _no_raise:
         return False
 
 
+@pytest.mark.slow
 def test_a_failed_start_does_not_stick(tiny_run, tmp_path, capsys):
     """A folder where a start failed (here: one holding only another file) takes a good start afterwards."""
     out = tmp_path / "run"
@@ -344,6 +345,7 @@ def _step(path) -> int:
     return torch.load(path, weights_only=True)["global_step"]
 
 
+@pytest.mark.slow
 def test_kill_9_then_resume_and_extend_gives_the_uninterrupted_weights(tiny_run, two_epochs, tmp_path):
     out = tmp_path / "run"
     proc = _start_and_wait_for_a_checkpoint(_train_cmd(tiny_run, out, 1, "--checkpoint-every", "7"), out)
@@ -358,6 +360,7 @@ def test_kill_9_then_resume_and_extend_gives_the_uninterrupted_weights(tiny_run,
     _assert_same_weights(out / "checkpoints" / "best.ckpt", two_epochs / "checkpoints" / "best.ckpt")
 
 
+@pytest.mark.slow
 def test_ctrl_c_exits_130_and_resume_continues_exactly(tiny_run, two_epochs, tmp_path):
     import signal
 
@@ -374,6 +377,7 @@ def test_ctrl_c_exits_130_and_resume_continues_exactly(tiny_run, two_epochs, tmp
     _assert_same_weights(out / "checkpoints" / "last.ckpt", two_epochs / "checkpoints" / "last.ckpt")
 
 
+@pytest.mark.slow
 def test_keyboard_interrupt_that_lightning_catches_is_exit_130(tiny_run, tmp_path, monkeypatch, capsys):
     """A KeyboardInterrupt raised inside the loop (a second Ctrl-C): Lightning turns it into exit(1); we say 130."""
     import signal
