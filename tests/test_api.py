@@ -142,6 +142,7 @@ def test_predict_frames_reads_once_and_equals_predict_recording(predictor, recor
     # A frame without any full history is an empty prediction there, not an error for the others.
     mixed = fresh.predict_frames(rec, [10, 200], vehicles=[1, 2])
     assert len(mixed[10]) == 0 and sorted(mixed[200]) == [1, 2]
+    assert list(fresh.predict_frames(rec, [200, 200.0], vehicles=[1])) == [200]
     assert len(mixed.to_dataframe()) == 2 * 25 and list(mixed[10].to_dataframe().columns) == COLUMNS
 
 

@@ -1,10 +1,12 @@
 """Python API: load a checkpoint, predict mean and covariance of every future step.
 
-    from granp.serving.predictor import Predictor
+    from granp import Predictor
     p = Predictor.load("checkpoints/granp_sim.ckpt")
-    out = p.predict_recording("data/sim", recording_id=1, frame=5000)
+    out = p.predict_recording("data/sim", frame=5000, recording_id=1)
     out[42]["mean_xy"]   # [25, 2] centre (x, y) in the recording's own metres, at frames out[42]["frames"]
     out[42]["cov_xy"]    # [25, 2, 2]
+    many = p.predict_frames("data/sim", frames=range(2000, 4000, 125), recording_id=1)  # reads the CSVs once
+    many.to_dataframe()  # one row per frame, vehicle and step: future_frame, x, y, cov_xx, cov_xy, cov_yy
 
 Predictions use the checkpoint's own context set (`context: paper`, training-split
 pairs stored at training time) or each scene's causal context, built from the
@@ -13,6 +15,10 @@ no prepared data is needed to predict a recording. `predict_recording(...,
 calibration=OnlineCalibration())` also scales the covariances by how wrong the
 predictions of the seconds before were on the states observed by the frame
 (granp.evaluation.online_calibration).
+
+A recording given as a folder is read once and kept (the last one, until one of its CSV files
+changes), so calling `predict_recording` with the same folder again does not read it again; passing
+a Recording (granp.read_recording) never reads anything.
 """
 
 from __future__ import annotations
@@ -20,6 +26,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
+import pandas as pd
 import torch
 
 from granp.core.errors import GranpError
@@ -27,14 +34,72 @@ from granp.core.protocol import Protocol
 from granp.data.prepared import PreparedData, SampleSet
 from granp.data.samples import neighbours_in_grid
 from granp.evaluation.online_calibration import OnlineCalibration
-from granp.io.highd import Recording, read_recording
+from granp.io.highd import Recording, list_recordings, read_recording, recording_paths
 from granp.io.resample import resample
+
+COLUMNS = ("frame", "vehicle", "step", "future_frame", "x", "y", "cov_xx", "cov_xy", "cov_yy")
+
+
+class FramePrediction(dict):
+    """The predictions at one frame: {vehicle id: {"frames" [25], "mean_xy" [25, 2], "cov_xy" [25, 2, 2]}}."""
+
+    def __init__(self, frame: int, items=()):
+        super().__init__(items)
+        self.frame = frame
+
+    def _columns(self) -> dict[str, np.ndarray]:
+        vehicles = np.fromiter(self.keys(), np.int64, len(self))
+        if not len(self):
+            empty = np.zeros(0)
+            return {c: empty.astype(np.int64) if c in ("frame", "vehicle", "step") else empty for c in COLUMNS}
+        frames = np.stack([p["frames"] for p in self.values()])
+        mean = np.stack([p["mean_xy"] for p in self.values()]).astype(np.float64)
+        cov = np.stack([p["cov_xy"] for p in self.values()]).astype(np.float64)
+        n, steps = frames.shape
+        return {
+            "frame": np.full(n * steps, self.frame, np.int64),
+            "vehicle": np.repeat(vehicles, steps),
+            "step": np.tile(np.arange(1, steps + 1, dtype=np.int64), n),
+            "future_frame": frames.reshape(-1).astype(np.float64),
+            "x": mean[..., 0].reshape(-1),
+            "y": mean[..., 1].reshape(-1),
+            "cov_xx": cov[..., 0, 0].reshape(-1),
+            "cov_xy": cov[..., 0, 1].reshape(-1),
+            "cov_yy": cov[..., 1, 1].reshape(-1),
+        }
+
+    def to_dataframe(self) -> pd.DataFrame:
+        """One row per vehicle and future step (1..25); see Predictions.to_dataframe for the columns."""
+        return _frame_table([self._columns()])
+
+
+class Predictions(dict):
+    """predict_frames' result: {frame: FramePrediction}."""
+
+    def to_dataframe(self) -> pd.DataFrame:
+        """One row per (frame, vehicle, step): frame (the prediction's frame t), vehicle, step (1..25),
+        future_frame (the recording's frame of that step; an integer unless the recording's frame rate is
+        not a multiple of 5 Hz), x, y (the predicted centre in the recording's metres) and the covariance
+        cov_xx, cov_xy, cov_yy (m^2)."""
+        return _frame_table([p._columns() for p in self.values()])
+
+
+def _frame_table(parts: list[dict[str, np.ndarray]]) -> pd.DataFrame:
+    parts = parts or [FramePrediction(0)._columns()]
+    cols = {c: np.concatenate([p[c] for p in parts]) for c in COLUMNS}
+    ff = cols["future_frame"]
+    if np.array_equal(ff, np.round(ff)):
+        cols["future_frame"] = ff.astype(np.int64)
+    return pd.DataFrame(cols, columns=list(COLUMNS))
 
 
 class Predictor:
+    """A trained model (Predictor.load) and its predictions on recordings or prepared samples."""
+
     def __init__(self, module):
         self.module = module
         self.protocol = Protocol(**module.hparams.protocol)
+        self._last = None  # (key, Recording) of the last recording read from a folder
 
     @classmethod
     def load(cls, ckpt: str | Path, device: str | None = None) -> Predictor:
@@ -76,33 +141,98 @@ class Predictor:
         recording_id: int | None = None,
         vehicles=None,
         calibration: OnlineCalibration | None = None,
-    ) -> dict[int, dict]:
+    ) -> FramePrediction:
         """Predict every vehicle (or those listed) that has a full 3 s history at `frame`.
 
-        Returns {vehicle id: {"frames": [25] future frame numbers (fractional if the
-        recording is not a multiple of 5 Hz), "mean_xy": [25, 2], "cov_xy": [25, 2, 2]}}
-        in the recording's own coordinates: the vehicle centre (x, y) in metres, y down.
+        Returns a FramePrediction, a dict {vehicle id: {"frames": [25] future frame numbers
+        (fractional if the recording is not a multiple of 5 Hz), "mean_xy": [25, 2], "cov_xy":
+        [25, 2, 2]}} in the recording's own coordinates: the vehicle centre (x, y) in metres, y
+        down; `.to_dataframe()` gives it as a table. `recording`: a Recording, or a folder of
+        highD-format recordings with `recording_id` (which may be left out when the folder holds
+        one recording); a folder is read once and kept for the next call (see the module's docstring).
         `calibration`: also predict every vehicle once a second over the calibration window
         before `frame` and scale the covariances by how wrong those were on the states
         observed by `frame` (granp.evaluation.online_calibration; nothing after `frame` is read).
+        A frame outside the recording, or one where no vehicle (of those listed) has a full
+        history, raises GranpError.
         """
-        rec = recording if isinstance(recording, Recording) else read_recording(recording, recording_id or 1)
+        rec = self._recording(recording, recording_id)
+        self._check_frames(rec, [frame])
+        return self._predict_frame(rec, int(frame), vehicles, calibration, empty_ok=False)
+
+    def predict_frames(
+        self,
+        recording: Recording | str | Path,
+        frames,
+        recording_id: int | None = None,
+        vehicles=None,
+        calibration: OnlineCalibration | None = None,
+    ) -> Predictions:
+        """predict_recording at every frame of `frames`, reading the recording once.
+
+        Returns Predictions, a dict {frame: FramePrediction} in the order given; `.to_dataframe()`
+        has one row per frame, vehicle and step. Every frame must lie inside the recording (checked
+        before any prediction); a frame where no vehicle (of those listed) has a full 3 s history
+        gets an empty FramePrediction instead of an error.
+        """
+        rec = self._recording(recording, recording_id)
+        frames = list(frames)
+        self._check_frames(rec, frames)
+        return Predictions(
+            (t, self._predict_frame(rec, t, vehicles, calibration, empty_ok=True))
+            for t in dict.fromkeys(map(int, frames))
+        )
+
+    def _recording(self, recording: Recording | str | Path, recording_id: int | None) -> Recording:
+        """The Recording itself, or the one read from a folder (the last one read is reused while its files
+        are unchanged)."""
+        if isinstance(recording, Recording):
+            if recording_id is not None and recording_id != recording.id:
+                raise GranpError(f"recording_id {recording_id} given with recording {recording.id}")
+            return recording
+        folder = Path(recording)
+        if recording_id is None:
+            ids = list_recordings(folder)
+            if len(ids) > 1:
+                raise GranpError(f"{folder}: holds recordings {', '.join(map(str, ids))}; give recording_id")
+            recording_id = ids[0]
+        key = (str(folder.resolve()), int(recording_id), _stamps(folder, int(recording_id)))
+        if self._last is None or self._last[0] != key:
+            self._last = None  # a failed read keeps nothing
+            self._last = (key, read_recording(folder, int(recording_id)))
+        return self._last[1]
+
+    @staticmethod
+    def _check_frames(rec: Recording, frames: list) -> None:
+        frame_numbers = rec.tracks["frame"].to_numpy()
+        lo, hi = int(frame_numbers.min()), int(frame_numbers.max())
+        for t in frames:
+            try:
+                whole = not isinstance(t, bool) and int(t) == t
+            except (TypeError, ValueError):
+                whole = False
+            if not whole:
+                raise GranpError(f"frame {t!r} is not a frame number (an integer)")
+            if not lo <= t <= hi:
+                raise GranpError(f"frame {t} is outside recording {rec.id}'s frames {lo}-{hi}")
+
+    def _predict_frame(self, rec: Recording, frame: int, vehicles, calibration, empty_ok: bool) -> FramePrediction:
         proto = self.protocol
         f = resample(rec, proto.rate_hz, origin_frame=frame)
         f["recording"] = np.full(len(f["k"]), rec.id, np.int16)
         rows = np.flatnonzero((f["k"] == 0) & (np.arange(len(f["k"])) - f["first_row"] >= proto.hist_steps - 1))
         if vehicles is not None:
             rows = rows[np.isin(f["vehicle"][rows], np.asarray(list(vehicles)))]
+        out = FramePrediction(frame)
         if not len(rows):
-            raise GranpError(
-                f"recording {rec.id}, frame {frame}: no vehicle with a full {(proto.hist_steps - 1) / proto.rate_hz:g} s history"
-            )
+            if empty_ok:
+                return out
+            raise GranpError(self._no_history(rec, frame, vehicles))
         mean, cov = self._predict_rows(f, rows, frame, rec.frame_rate)
         if calibration is not None:
             cov = self._calibrated(f, rows, frame, rec.frame_rate, cov, calibration)
         sign = np.where(f["direction"][rows] == 2, 1.0, -1.0)[:, None]
         steps = np.arange(1, proto.fut_steps + 1) * rec.frame_rate / proto.rate_hz
-        out = {}
         for i, r in enumerate(rows):
             lat = f["lat"][r] + mean[i, :, 0].numpy()
             lon = f["lon"][r] + mean[i, :, 1].numpy()
@@ -111,6 +241,21 @@ class Predictor:
             cov_xy = cov[i].numpy()[:, ::-1, ::-1].copy()
             out[int(f["vehicle"][r])] = {"frames": frame + steps, "mean_xy": mean_xy, "cov_xy": cov_xy}
         return out
+
+    def _no_history(self, rec: Recording, frame: int, vehicles) -> str:
+        """Why nothing is predicted at `frame`, with the next frame where a vehicle (of those listed) could be."""
+        proto = self.protocol
+        span = rec.tracks.groupby("id")["frame"].agg(["min", "max"])
+        if vehicles is not None:
+            span = span[span.index.isin(list(vehicles))]
+        # A full history at t: the track starts (hist_steps - 1) steps before t and reaches t.
+        start = np.ceil(span["min"].to_numpy() + (proto.hist_steps - 1) * rec.frame_rate / proto.rate_hz - 1e-9)
+        last = span["max"].to_numpy()
+        later = np.maximum(start, frame)[(start <= last) & (last >= frame)]
+        who = "no vehicle" if vehicles is None else "no listed vehicle"
+        hint = f"the next frame where one has it: {int(later.min())}" if len(later) else "none has it later"
+        seconds = (proto.hist_steps - 1) / proto.rate_hz
+        return f"recording {rec.id}, frame {frame}: {who} with a full {seconds:g} s history ({hint})"
 
     def _predict_rows(self, f: dict, rows: np.ndarray, frame: int, fps: float) -> tuple[torch.Tensor, torch.Tensor]:
         """Predictions of the resampled recording's `rows` (5 Hz steps k, k = 0 at `frame`)."""
@@ -149,3 +294,13 @@ class Predictor:
         keys = np.stack([f["recording"][past], f["direction"][past], f["k"][past]], -1)
         query = np.stack([f["recording"][rows], f["direction"][rows], f["k"][rows]], -1)
         return calibration.calibrate(mean_p, cov_p, truth, keys, query, cov).to(cov.dtype)
+
+
+def _stamps(folder: Path, recording_id: int) -> tuple:
+    """(name, mtime in ns, size) of a recording's CSV files: a change to any of them means reading it again."""
+    out = []
+    for kind, path in recording_paths(folder, recording_id).items():
+        if kind != "image" and path.exists():
+            st = path.stat()
+            out.append((path.name, st.st_mtime_ns, st.st_size))
+    return tuple(out)
