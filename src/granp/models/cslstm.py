@@ -32,6 +32,7 @@ reads 16 history steps and the decoder writes 25 future steps, as the original.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import ClassVar
 
 import torch
 import torch.nn.functional as F
@@ -47,35 +48,39 @@ from granp.models.decoding import Decoding, check_decoding
 
 
 @dataclass
-class CSLSTMOptions:
-    encoder_size: int = 64  # paper: 64
-    decoder_size: int = 128  # paper: 128
-    input_embedding: int = 32  # paper: 32
-    dyn_embedding: int = 32  # paper: 32
-    conv1_filters: int = 64  # paper: 64 filters 3x3
-    conv2_filters: int = 16  # paper: 16 filters 3x1
-    lane_width_m: float = LANE_WIDTH_M  # lateral offset -> lane of the 13 x 3 grid
-    pretrain_epochs: int = 5  # paper's code: 5 MSE epochs, then 3 NLL epochs (max_epochs 8 in the config)
+class GridLSTMOptions:
+    """What every model of CS-LSTM's family shares (S-LSTM, CS-LSTM, NLS-LSTM, PiP): the encoder and
+    decoder sizes of CS-LSTM's paper and code, its MSE pre-training epochs before the NLL ones, the
+    spread floor, the decoding (granp.models.decoding) and what the encoder reads (INPUTS). Each model
+    adds its own fields and lists in SIZES those that must be at least 1."""
+
+    encoder_size: int = 64  # CS-LSTM: 64
+    decoder_size: int = 128  # CS-LSTM: 128
+    input_embedding: int = 32  # CS-LSTM: 32
+    dyn_embedding: int = 32  # CS-LSTM: 32
+    pretrain_epochs: int = 5  # CS-LSTM's code: 5 MSE epochs, then the NLL ones
     sigma_floor_m: float = 0.01
     decoding: str = "cv_residual"  # absolute (the original) | displacement | cv_residual (granp.models.decoding)
     inputs: str = "kinematics"  # positions (the original) | kinematics (see INPUTS)
 
+    SIZES: ClassVar[tuple[str, ...]] = ()
+
     def __post_init__(self):
         check_types(self)
         check_inputs(self.inputs)
-        at_least(
-            self,
-            1,
-            "encoder_size",
-            "decoder_size",
-            "input_embedding",
-            "dyn_embedding",
-            "conv1_filters",
-            "conv2_filters",
-        )
+        at_least(self, 1, "encoder_size", "decoder_size", "input_embedding", "dyn_embedding", *self.SIZES)
         at_least(self, 0, "pretrain_epochs")
-        positive(self, "lane_width_m", "sigma_floor_m")
+        positive(self, "sigma_floor_m", *(("lane_width_m",) if hasattr(self, "lane_width_m") else ()))
         check_decoding(self.decoding)
+
+
+@dataclass
+class CSLSTMOptions(GridLSTMOptions):
+    conv1_filters: int = 64  # paper: 64 filters 3x3
+    conv2_filters: int = 16  # paper: 16 filters 3x1
+    lane_width_m: float = LANE_WIDTH_M  # lateral offset -> lane of the 13 x 3 grid
+
+    SIZES = ("conv1_filters", "conv2_filters")
 
 
 # History features an encoder reads (option `inputs`), the first n of the prepared history's

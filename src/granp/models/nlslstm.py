@@ -28,38 +28,25 @@ from dataclasses import dataclass
 import torch
 from torch import nn
 
-from granp.core.options import at_least, check_types, positive, require
+from granp.core.options import require
 from granp.layers.social_pooling import LANE_WIDTH_M, LANES, LON_CELLS
-from granp.models.cslstm import GridLSTM, check_inputs
-from granp.models.decoding import check_decoding
+from granp.models.cslstm import GridLSTM, GridLSTMOptions
 
 
 @dataclass
-class NLSLSTMOptions:
-    encoder_size: int = 64
-    decoder_size: int = 128
-    input_embedding: int = 32
-    dyn_embedding: int = 32
+class NLSLSTMOptions(GridLSTMOptions):
     local_filters: int = 64  # 3x3 convolution giving each cell's local feature
     attention_dim: int = 64
     heads: int = 4
     lane_width_m: float = LANE_WIDTH_M
-    pretrain_epochs: int = 5
-    sigma_floor_m: float = 0.01
-    decoding: str = "cv_residual"  # absolute (the original) | displacement | cv_residual (granp.models.decoding)
-    inputs: str = "kinematics"  # positions (the original) | kinematics (granp.models.cslstm.INPUTS)
+
+    SIZES = ("local_filters", "attention_dim", "heads")
 
     def __post_init__(self):
-        check_types(self)
-        at_least(self, 1, "encoder_size", "decoder_size", "input_embedding", "dyn_embedding", "local_filters",
-                 "attention_dim", "heads")  # fmt: skip
-        at_least(self, 0, "pretrain_epochs")
-        positive(self, "lane_width_m", "sigma_floor_m")
+        super().__post_init__()
         require(
             self, "heads", self.attention_dim % self.heads == 0, f"a divisor of attention_dim ({self.attention_dim})"
         )
-        check_decoding(self.decoding)
-        check_inputs(self.inputs)
 
 
 class NLSLSTM(GridLSTM):

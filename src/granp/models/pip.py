@@ -45,35 +45,20 @@ from dataclasses import dataclass
 import torch
 from torch import nn
 
-from granp.core.options import at_least, check_types, positive
 from granp.layers.lstm_encoder import apply_valid
-from granp.models.cslstm import INPUTS, GridLSTM, check_inputs
-from granp.models.decoding import check_decoding
+from granp.models.cslstm import INPUTS, GridLSTM, GridLSTMOptions
 
 
 @dataclass
-class PiPOptions:
-    input_embedding: int = 32  # code: temporal_embedding_size 32
-    encoder_size: int = 64  # code: 64
-    decoder_size: int = 128  # code: 128
-    dyn_embedding: int = 32  # code: dynamics_encoding_size 32
+class PiPOptions(GridLSTMOptions):
+    # The base's sizes are PiP's code's too (temporal_embedding_size 32, encoder 64, decoder 128,
+    # dynamics_encoding_size 32; 5 MSE epochs, then 10 NLL epochs).
     conv1_filters: int = 64  # code: soc_conv_depth 64
     conv2_filters: int = 16  # code: soc_conv2_depth 16
     fusion: bool = True  # code: use_fusion (the target fusion module)
     fuse_enc_size: int = 112  # code: fuse_enc_size 112
-    pretrain_epochs: int = 5  # code: 5 MSE epochs, then 10 NLL epochs
-    sigma_floor_m: float = 0.01
-    decoding: str = "cv_residual"  # absolute (the original) | displacement | cv_residual (granp.models.decoding)
-    inputs: str = "kinematics"  # positions (the original) | kinematics (granp.models.cslstm.INPUTS)
 
-    def __post_init__(self):
-        check_types(self)
-        at_least(self, 1, "input_embedding", "encoder_size", "decoder_size", "dyn_embedding", "conv1_filters", "conv2_filters",
-                 "fuse_enc_size")  # fmt: skip
-        at_least(self, 0, "pretrain_epochs")
-        positive(self, "sigma_floor_m")
-        check_decoding(self.decoding)
-        check_inputs(self.inputs)
+    SIZES = ("conv1_filters", "conv2_filters", "fuse_enc_size")
 
 
 class TemporalConvEncoder(nn.Module):

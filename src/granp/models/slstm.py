@@ -22,32 +22,16 @@ import torch
 from torch import nn
 
 from granp.core.distributions import BivariateGaussian
-from granp.core.options import at_least, check_types, positive
 from granp.layers.social_pooling import LANE_WIDTH_M, LANES, LON_CELLS
-from granp.models.cslstm import GridLSTM, check_inputs
-from granp.models.decoding import check_decoding
+from granp.models.cslstm import GridLSTM, GridLSTMOptions
 
 
 @dataclass
-class SLSTMOptions:
-    encoder_size: int = 64  # CS-LSTM's: 64
-    decoder_size: int = 128  # CS-LSTM's: 128
-    input_embedding: int = 32
-    dyn_embedding: int = 32
+class SLSTMOptions(GridLSTMOptions):
     social_fc: int = 80  # width of the fully connected social pooling (CS-LSTM's pooled size)
     lane_width_m: float = LANE_WIDTH_M
-    pretrain_epochs: int = 5
-    sigma_floor_m: float = 0.01
-    decoding: str = "cv_residual"  # absolute (the original) | displacement | cv_residual (granp.models.decoding)
-    inputs: str = "kinematics"  # positions (the original) | kinematics (granp.models.cslstm.INPUTS)
 
-    def __post_init__(self):
-        check_types(self)
-        at_least(self, 1, "encoder_size", "decoder_size", "input_embedding", "dyn_embedding", "social_fc")
-        at_least(self, 0, "pretrain_epochs")
-        positive(self, "lane_width_m", "sigma_floor_m")
-        check_decoding(self.decoding)
-        check_inputs(self.inputs)
+    SIZES = ("social_fc",)
 
 
 class UnimodalDecoder(nn.Module):
