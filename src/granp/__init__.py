@@ -14,7 +14,7 @@ Each name is imported the first time it is used, so `import granp` (and `granp -
 neither torch nor the model code.
 """
 
-__version__ = "0.1.0"
+__version__ = "0.2.0"
 
 # Public name -> (module, name there).
 _PUBLIC = {
