@@ -43,8 +43,9 @@ _EDGES = np.geomspace(1e-3, 1e5, 241)
 @dataclass(frozen=True)
 class OnlineCalibration:
     # Defaults chosen on the validation splits of five simulated sets, GRANP and constant velocity
-    # (README "Online spread calibration"): the shortest window tried won, the mean beat the quantile in NLL
-    # and narrowing cost the calibrated GRANP more NLL (heavy-tailed errors) than it gained anywhere.
+    # (docs/experiments/2026-12-15-online-spread-calibration.md): a short window follows traffic best, the mean
+    # beats the quantile in NLL, and narrowing costs the calibrated GRANP more NLL (heavy-tailed errors) than
+    # it gains anywhere.
     window_s: float = 20.0  # how far back evidence reaches (by when its truth was observed)
     prior_weight: float = 50.0  # pseudo-observations at the model's own spread (s2 = 1)
     statistic: str = "mean"  # mean | quantile

@@ -29,7 +29,8 @@ class GranpOptions:
     # Weight of a second NLL term: the prediction with z at the mean of q(z | C), the one evaluation makes.
     # The ELBO alone fits the decoder with z ~ q(z | C u T), which has seen the targets' futures, so with an
     # informative latent path (KL of nats per scene) its spread is too narrow once those futures are unknown.
-    prior_nll_weight: float = 1.0  # 1.0 won on validation (README "Training for the prediction evaluation makes")
+    # 1.0 won on validation: docs/experiments/2026-12-15-training-for-the-prediction-evaluation-makes.md
+    prior_nll_weight: float = 1.0
     context: str = "scene"  # paper | scene | similar (see the module docstring); scene won on validation
     scene_window_s: float = 10.0  # scene: reference steps of the windows reach this far back from t
     scene_ref_every_s: float = 2.0  # scene: spacing of the reference steps

@@ -25,9 +25,7 @@ Our choices:
   positions), so each step's Gaussian is the marginal predictive distribution that
   the NLL evaluates, not a one-step-ahead one;
 - inputs are (lat, lon) relative to the target at t, z-scored with the history
-  statistics; outputs follow option `decoding` (granp.models.decoding; `absolute` in
-  units of the pooled future statistics was our reading before, the paper decodes
-  absolute positions; sigma = unit * exp(raw) + `sigma_floor_m`), the position fed back
+  statistics; outputs follow option `decoding` (granp.models.decoding; the paper decodes absolute positions, `absolute`; sigma = unit * exp(raw) + `sigma_floor_m`), the position fed back
   is the decoded one; padded neighbour steps are left out of pooling.
 """
 

@@ -42,18 +42,19 @@ class Spread:
 # Driver Model): accel = a, decel = comfortable b, tau = desired time gap T, minGap =
 # s0. Drivers do not hold a speed: each one's desired speed drifts (DRIFT below), which
 # is what makes real longitudinal motion hard to extrapolate. (SUMO's EIDM with its
-# driving error did that too, but left single vehicles crawling at a constant
+# driving error does that too, but leaves single vehicles crawling at a constant
 # 1.6-1.8 m/s downstream of the merge with an empty road ahead, holding the merge's
-# discharge for minutes, so that a breakdown was all or nothing; IDM has none.)
+# discharge for minutes, so that a breakdown is all or nothing; IDM has none:
+# docs/experiments/2026-12-15-eidm-crawl-and-scheduled-closures.md.)
 # LC2013: lcSpeedGain/lcKeepRight trade overtaking against returning to the right;
 # with fluctuating speeds, a smaller lcSpeedGain keeps the lane-change rate near
-# highD's, and a keepRight of 0.5 instead of 1.2 (drivers stay out a while after
-# overtaking) cut lane changes in free flow from 0.138 to 0.106 per vehicle in the
-# window. Lorries keep right strongly and, their desired speeds being close, rarely
-# find an overtaking worthwhile. Cars' comfortable deceleration b is 1.3 m/s^2 (was 2.0):
-# drivers brake for the slow traffic of `mixed`'s waves earlier and softer (IDM brakes
+# highD's, and a keepRight of 0.5 rather than SUMO's 1.2 (drivers stay out a while after
+# overtaking) gives 0.106 lane changes per vehicle in the window in free flow, 0.138
+# with 1.2. Lorries keep right strongly and, their desired speeds being close, rarely
+# find an overtaking worthwhile. Cars' comfortable deceleration b is 1.3 m/s^2:
+# drivers brake for the slow traffic of `mixed`'s waves earlier and softer than with 2.0 (IDM brakes
 # towards a lower limit ahead as towards a standing obstacle); with 2.0 the fast drivers
-# braking for them made the >= 80 km/h extrapolation errors too large (constant-velocity
+# braking for them make the >= 80 km/h extrapolation errors too large (constant-velocity
 # RMSE at 5 s of the training splits 7.7 / 8.1 m, seeds 0 / 1, against highD's 5.89).
 CAR_SPREADS = {
     "length": Spread(4.6, 0.4, 3.6, 5.6),
@@ -94,11 +95,12 @@ TRUCK_DESIRED_SPEED = Spread(84.0, 4.0, 74.0, 92.0)
 # memory of 5 s made the 1 s extrapolation errors too large (constant-velocity RMSE at
 # 1 s, >= 80 km/h, 0.40 m against highD's 0.28), 10 % and 20 s left traffic too regular
 # (RMS acceleration 0.34 m/s^2, speed change over 3 s 0.65 m/s, 2 x 5 minutes of `mixed`).
-# Lorries hold their governed speed: with a drift they overtook each other (lane changes
-# per slow lorry 0.17 -> 0.29). The desired speed follows the process with a lag of 3 s:
+# Lorries hold their governed speed: with a drift they would overtake each other (lane
+# changes per slow lorry 0.29 against 0.17). The desired speed follows the process with a lag of 3 s:
 # drivers change their chosen speed smoothly, and SUMO brings a car down to a desired
 # speed that falls below its speed at once (`mixed`, seed 0: RMSE at 1 s, >= 80 km/h,
-# 0.36-0.37 -> 0.33 m, highD 0.28; `freeflow` lost variation with it, see README).
+# 0.33 m against 0.36-0.37 without the lag, highD 0.28; `freeflow` has less variation with it:
+# docs/experiments/2026-12-15-desired-speed-drift-with-idm.md).
 DRIFT = {"Car": Drift(sd=0.15, tau_s=10.0, lag_s=3.0), "Truck": Drift(sd=0.0, tau_s=10.0)}
 
 CAR_FOLLOW_MODEL = "IDM"

@@ -80,18 +80,18 @@ PROFILES = {
     # A broken-down merge discharges far less than it carried before (about 1900 veh/h
     # against 2900-3500 before): the cycle's mean demand (0.79 x base, 1580-1900 veh/h) stays
     # at or below that, so that a queue can dissolve within the cycle instead of building up
-    # from cycle to cycle (at a mean of 0.86 x the end of a recording, its test split, was
-    # jammed where its start was calm). The warm-up covers one whole cycle for the same
+    # from cycle to cycle (at a mean of 0.86 x the end of a recording, its test split, is
+    # jammed where its start is calm). The warm-up covers one whole cycle for the same
     # reason: the recorded period starts in the cycle's steady state, not on an empty road.
-    # Whether the merge breaks down at all in a surge stays a matter of chance, and with IDM
-    # it did not in the surges of the test splits (brake share 0.0 %). So in every cycle, at
+    # Whether the merge breaks down at all in a surge stays a matter of chance (with IDM it
+    # rarely does: brake share 0.0 % without waves). So in every cycle, at
     # the surge's end, a wave from downstream reaches the window's end: the wave zone's
     # limit falls to half the road's over 10 s, holds 25 s and recovers over 10 s, every
     # driver's desired speed there with it (network.ZONE_LENGTH). Drivers brake towards the
     # slow traffic inside the window and speed up again after it, at every carriageway's own
     # phase, so that each test split holds its share of such episodes. (Deeper waves, 0.375 x
-    # or 0.25 x, braked too many fast drivers: constant-velocity RMSE at 5 s, >= 80 km/h,
-    # 7.5-8.6 m against highD's 5.89; README "The simulated highway".)
+    # or 0.25 x, brake too many fast drivers: constant-velocity RMSE at 5 s, >= 80 km/h,
+    # 7.5-8.6 m against highD's 5.89; docs/experiments/2026-12-15-wave-zone-from-downstream.md.)
     "mixed": Profile(
         "mixed",
         lane_drop=True,
@@ -107,10 +107,10 @@ PROFILES = {
     # lower desired speed pass at a lower flow, so the zone discharges less than the open
     # road carries, and the queue grows upstream through the window at 20-60 km/h with
     # waves running upstream. The warm-up's 2.5 x builds it; 2.2 x (of 2000-2200 veh/h,
-    # about 4400-4800 veh/h per direction through the window) keeps it. With the lane drop instead, the zipper merge discharged about
-    # 2500 veh/h, so its queue crawled at 3-13 km/h, where a change of a few km/h is a
-    # 20 % drop: 38 % of samples braked (CS-LSTM's class), 1.1-1.2 x or a drop 150 m after
-    # the window did not change that (README "The simulated highway").
+    # about 4400-4800 veh/h per direction through the window) keeps it. A lane drop instead (a zipper
+    # merge discharging about 2500 veh/h) makes its queue crawl at 3-13 km/h, where a change of a
+    # few km/h is a 20 % drop and 38 % of samples brake (CS-LSTM's class), whatever the demand
+    # (docs/experiments/2026-12-15-congested-bottleneck.md).
     "congested": Profile(
         "congested",
         lane_drop=False,
