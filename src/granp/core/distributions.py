@@ -1,4 +1,4 @@
-"""The bivariate Gaussian every model predicts per future step, in metres."""
+"""What models predict per future step, in metres: a bivariate Gaussian, or a mixture of them."""
 
 from __future__ import annotations
 
@@ -59,8 +59,11 @@ class GaussianMixture:
     [B, K, T] (per step), summing to one over K; components: a BivariateGaussian with
     mean [B, K, T, 2], sigma [B, K, T, 2], rho [B, K, T].
 
-    - `mean` [B, T, 2]: the mean of the most probable component (CS-LSTM's point
-      prediction; with per-step weights, the most probable component at each step);
+    - `mean` [B, T, 2], the point prediction RMSE is measured on: with `point` "mode" the
+      mean of the most probable component (CS-LSTM's; with per-step weights, the most
+      probable component at each step), with "mean" the mixture's own mean (the point
+      with the least expected squared error, GRANP's);
+    - `moment_matched()`: the Gaussian with the mixture's mean and covariance (`cov`);
     - `nll(y)` [B, T]: the mixture's negative log density in nats;
     - `inside(y)` [B, T]: whether y lies in the mixture's 95 % highest-density region
       {x : p(x) >= tau}, with tau the 5 % quantile of p(X), X ~ the mixture, estimated
@@ -75,17 +78,54 @@ class GaussianMixture:
     components: BivariateGaussian
     hdr_samples: int = HDR_SAMPLES
     seed: int = HDR_SEED
+    point: str = "mode"
+
+    def _weights(self) -> torch.Tensor:
+        """[B, K, T]"""
+        w = self.weights if self.weights.dim() == 3 else self.weights[..., None]
+        return w.expand(self.components.rho.shape)
 
     def _log_weights(self) -> torch.Tensor:
-        w = self.weights if self.weights.dim() == 3 else self.weights[..., None]
-        return torch.log(w.clamp_min(1e-30)).expand(self.components.rho.shape)  # [B, K, T]
+        return torch.log(self._weights().clamp_min(1e-30))  # [B, K, T]
 
     @property
     def mean(self) -> torch.Tensor:
         mu = self.components.mean  # [B, K, T, 2]
-        w = self.weights if self.weights.dim() == 3 else self.weights[..., None].expand(mu.shape[:-1])
-        best = w.argmax(1)  # [B, T]
+        if self.point == "mean":
+            return self.mixture_mean
+        best = self._weights().argmax(1)  # [B, T]
         return torch.gather(mu, 1, best[:, None, :, None].expand(-1, 1, -1, 2))[:, 0]
+
+    @property
+    def mixture_mean(self) -> torch.Tensor:
+        """[B, T, 2]: sum_k w_k mu_k."""
+        return (self._weights()[..., None] * self.components.mean).sum(1)
+
+    @property
+    def cov(self) -> torch.Tensor:
+        """[B, T, 2, 2]: the mixture's covariance, sum_k w_k (Sigma_k + (mu_k - m)(mu_k - m)^T)."""
+        w = self._weights()[..., None, None]
+        d = self.components.mean - self.mixture_mean[:, None]
+        return (w * (self.components.cov + d[..., :, None] * d[..., None, :])).sum(1)
+
+    def moment_matched(self) -> BivariateGaussian:
+        """The Gaussian with the mixture's mean and covariance."""
+        return BivariateGaussian.from_cov(self.mixture_mean, self.cov)
+
+    def mahalanobis2(self, y: torch.Tensor) -> torch.Tensor:
+        """[B, T]: y's squared Mahalanobis distance under the moment-matched Gaussian: the error measure
+        online calibration gathers its evidence with (chi-square with 2 dof when the spread is right and
+        the mixture near Gaussian)."""
+        return self.moment_matched().mahalanobis2(y)
+
+    def scaled(self, scale: torch.Tensor) -> GaussianMixture:
+        """The mixture stretched by `scale` [B, T] about its mean (X' = m + scale (X - m)): every component's
+        mean moves away from m and its sigma grows by the factor, so the mixture's covariance grows by
+        scale^2 and its weights stay; online calibration's scale on a mixture."""
+        c, m, s = self.components, self.mixture_mean[:, None], scale[:, None]
+        mean = m + s[..., None] * (c.mean - m)
+        return GaussianMixture(self.weights, BivariateGaussian(mean, c.sigma * s[..., None], c.rho),
+                               self.hdr_samples, self.seed, self.point)  # fmt: skip
 
     def log_prob(self, y: torch.Tensor) -> torch.Tensor:
         """y [..., B, T, 2] -> log density [..., B, T]."""

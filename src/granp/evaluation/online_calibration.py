@@ -29,11 +29,10 @@ from granp.core.errors import GranpError
 if TYPE_CHECKING:  # torch is imported where it is used: `granp evaluate --help` reads this module's defaults
     import torch
 
-    from granp.core.distributions import BivariateGaussian
 
 STATISTICS = ("mean", "quantile")
-# auto: online for a model that predicts one Gaussian per step, none for the others (a mixture's region
-# has no Mahalanobis distance to measure its errors by).
+# auto: online for a model that predicts one Gaussian per step, none for the others (granp.evaluation.evaluate
+# decides; `online` calibrates a mixture too, by its moment-matched Gaussian's errors: OnlineEvidence).
 CALIBRATIONS = ("auto", "online", "none")
 # Log-spaced bins of d2 for the windowed 95 % quantile (cumulative counts make every window O(bins));
 # 30 bins per decade (8 % each), linear in log d2 inside a bin.
@@ -154,28 +153,48 @@ def _window_quantile(d2: np.ndarray, seen: np.ndarray, lo: np.ndarray, hi: np.nd
 
 
 class OnlineEvidence:
-    """Collects a split's Gaussian predictions batch by batch (in any order), then scales them all:
-    the second pass of an evaluation with online calibration. `keys` [N, 3]: every sample's
-    (recording, direction, 5 Hz step t), indexed by the batches' `index`."""
+    """Collects a split's predictions batch by batch (in any order), then scales them all: the second pass
+    of an evaluation with online calibration. `keys` [N, 3]: every sample's (recording, direction, 5 Hz
+    step t), indexed by the batches' `index`.
+
+    A Gaussian's covariance is scaled by s2; a mixture (GaussianMixture) is stretched by s = sqrt(s2)
+    about its mean (every component's mean and sigma, so its covariance grows by s2 and its weights stay),
+    with the evidence d2 taken under its moment-matched Gaussian."""
 
     KEPT = ("fut", "recording", "vehicle", "lat_label", "index")
 
     def __init__(self, keys: np.ndarray):
         self.keys, self.parts = np.asarray(keys, np.int64), []
 
-    def add(self, pred: BivariateGaussian, batch: dict) -> None:
-        self.parts.append(((pred.mean.cpu(), pred.sigma.cpu(), pred.rho.cpu()), {k: batch[k].cpu() for k in self.KEPT}))
+    def add(self, pred, batch: dict) -> None:
+        from granp.core.distributions import GaussianMixture
 
-    def calibrated(self, calibration: OnlineCalibration) -> tuple[BivariateGaussian, torch.Tensor, dict]:
+        if isinstance(pred, GaussianMixture):
+            c = pred.components
+            tensors = (pred.weights.cpu(), c.mean.cpu(), c.sigma.cpu(), c.rho.cpu())
+            kind = ("mixture", pred.point)
+        else:
+            tensors, kind = (pred.mean.cpu(), pred.sigma.cpu(), pred.rho.cpu()), ("gaussian", None)
+        if self.parts and self.parts[0][0] != kind:
+            raise ValueError("OnlineEvidence: every batch must predict the same kind of distribution")
+        self.parts.append((kind, tensors, {k: batch[k].cpu() for k in self.KEPT}))
+
+    def calibrated(self, calibration: OnlineCalibration):
         """(scaled predictions, truths, batch fields) of every collected sample, in collection order."""
         import torch
 
-        from granp.core.distributions import BivariateGaussian
+        from granp.core.distributions import BivariateGaussian, GaussianMixture
 
-        mean, sigma, rho = (torch.cat([p[0][i] for p in self.parts]) for i in range(3))
-        batch = {k: torch.cat([p[1][k] for p in self.parts]) for k in self.KEPT}
-        pred = BivariateGaussian(mean, sigma, rho)
+        kind, point = self.parts[0][0]
+        cat = [torch.cat([p[1][i] for p in self.parts]) for i in range(len(self.parts[0][1]))]
+        batch = {k: torch.cat([p[2][k] for p in self.parts]) for k in self.KEPT}
+        if kind == "mixture":
+            pred = GaussianMixture(cat[0], BivariateGaussian(*cat[1:]), point=point)
+        else:
+            pred = BivariateGaussian(*cat)
         keys = self.keys[batch["index"].numpy()]
         s2 = calibration.scale_factors(pred.mahalanobis2(batch["fut"]).double().numpy(), keys)
-        scale = torch.from_numpy(np.sqrt(s2)).to(sigma.dtype)[..., None]
-        return BivariateGaussian(mean, sigma * scale, rho), batch["fut"], batch
+        scale = torch.from_numpy(np.sqrt(s2)).to(cat[1].dtype)
+        if kind == "mixture":
+            return pred.scaled(scale), batch["fut"], batch
+        return BivariateGaussian(pred.mean, pred.sigma * scale[..., None], pred.rho), batch["fut"], batch

@@ -22,7 +22,7 @@ from granp.core.distributions import BivariateGaussian
 from granp.core.errors import GranpError
 from granp.losses.elbo import elbo_loss
 from granp.models.base import TrajectoryModel
-from granp.models.decoder import GaussianDecoder
+from granp.models.decoder import GaussianDecoder, MixtureDecoder
 from granp.models.decoding import Decoding
 from granp.models.deterministic_path import DeterministicPath
 from granp.models.embedding import RecurrentGraphEmbedding
@@ -86,7 +86,10 @@ class GRANP(TrajectoryModel):
                 self.latent_window_encoder = WindowEncoder(hist_steps, fut_steps, hidden)
             self.scene_attention = SceneAttention(hidden, heads)
             self.scene_latent = SceneLatent(hidden, o.z_sigma_min)
-        self.decoder = GaussianDecoder(hidden, o.sigma_floor, spread_from=o.spread_from)
+        if o.modes == 1:
+            self.decoder = GaussianDecoder(hidden, o.sigma_floor, spread_from=o.spread_from)
+        else:
+            self.decoder = MixtureDecoder(hidden, o.modes, o.sigma_floor, spread_from=o.spread_from)
         # Set by set_ablation for `granp evaluate --ablate`: which part is replaced, and by what.
         self.ablation: str | None = None
         self.ablation_value: torch.Tensor | None = None

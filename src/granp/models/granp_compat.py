@@ -12,7 +12,7 @@ from granp.core.errors import GranpError
 
 # spread_from "h_z", scene_range_m 100 and prior_nll_weight 1 won on validation and became the defaults;
 # a checkpoint without the key used the value here.
-SAVED_BEFORE = {"spread_from": "all", "scene_range_m": 300.0, "prior_nll_weight": 0.0}
+SAVED_BEFORE = {"modes": 1, "spread_from": "all", "scene_range_m": 300.0, "prior_nll_weight": 0.0}
 
 
 def upgrade_options(values: dict) -> dict:

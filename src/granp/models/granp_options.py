@@ -51,10 +51,13 @@ class GranpOptions:
     # deviated from constant velocity over the whole window (the older windows' 5 s futures) reaches the
     # decoder through z alone, while r* reads where the vehicles around the target are and what they just did
     deterministic_window_s: float | None = None
+    # Futures per step: 1, the paper's one bivariate Gaussian; K > 1, a mixture of K whose weights (one set
+    # per target), means and spreads read r*, H_T and z (granp.models.decoder.MixtureDecoder).
+    modes: int = 1
 
     def __post_init__(self):
         check_types(self)
-        at_least(self, 1, "hidden", "heads", "context_size", "eval_context_size", "z_samples", "scene_max_pairs",
+        at_least(self, 1, "modes", "hidden", "heads", "context_size", "eval_context_size", "z_samples", "scene_max_pairs",
                  "scene_targets", "similar_k", "similar_bank")  # fmt: skip
         positive(self, "sigma_floor", "z_sigma_min", "scene_window_s", "scene_ref_every_s", "scene_range_m")
         require(self, "kl_weight", self.kl_weight >= 0, "0 or positive")

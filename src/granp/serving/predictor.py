@@ -115,10 +115,15 @@ class Predictor:
     @torch.no_grad()
     def predict(self, batch: dict) -> tuple[torch.Tensor, torch.Tensor]:
         """Mean [B, 25, 2] and covariance [B, 25, 2, 2] in the travel frame (lat, lon), relative to the target at t;
-        computed on the model's device, returned on the CPU."""
+        computed on the model's device, returned on the CPU. A model that predicts a mixture (GRANP with
+        `modes` > 1, CS-LSTM, ...) gives the mixture's mean and covariance (its moment-matched Gaussian)."""
         from lightning.fabric.utilities.apply_func import move_data_to_device
 
+        from granp.core.distributions import GaussianMixture
+
         g = self.module.model.predict(move_data_to_device(batch, self.device))
+        if isinstance(g, GaussianMixture):
+            g = g.moment_matched()
         return g.mean.cpu(), g.cov.cpu()
 
     def predict_prepared(self, data: str | Path, split: str = "test", indices=None, batch_size: int = 1024) -> dict:
