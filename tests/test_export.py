@@ -39,7 +39,8 @@ def _onnx_vs_torch(ckpt, path, data, n=300) -> tuple[float, list[str]]:
         pred = model.predict(batch)
     if isinstance(pred, GaussianMixture):  # its parameters: weights, then each component's mean, sigma, rho
         want = (pred.weights, pred.components.mean, pred.components.sigma, pred.components.rho)
-        assert got[0].shape == (len(batch["hist"]), 6) and got[1].shape == (len(batch["hist"]), 6, 25, 2)
+        k = pred.weights.shape[1]
+        assert got[0].shape == (len(batch["hist"]), k) and got[1].shape == (len(batch["hist"]), k, 25, 2)
         assert np.allclose(got[0].sum(1), 1, atol=1e-5)
     else:
         want = (pred.mean, pred.sigma, pred.rho)
@@ -116,6 +117,19 @@ def test_a_mixture_model_exports_its_parameters(kind, tiny_prepared, tmp_path, c
     assert diff <= TOLERANCE
     if kind == "pip":  # the ego's planned future is an input
         assert {"ego_fut", "ego_mask", "ego_cell", "ego_slot"} <= set(names)
+
+
+def test_granp_with_modes_exports_its_mixture(tiny_prepared, tmp_path, capsys):
+    from granp.training.train import train
+
+    cfg = TrainConfig(model="granp", options={**TINY_MODEL_OPTIONS["granp"], "modes": 3}, max_steps=2, batch_size=32)
+    ckpt = train(tiny_prepared, tmp_path / "run", cfg, progress=False)
+    out = tmp_path / "granp3.onnx"
+    _export(ckpt, out, capsys)
+    diff, names = _onnx_vs_torch(ckpt, out, tiny_prepared)
+    assert diff <= TOLERANCE
+    session = onnxruntime.InferenceSession(str(out), providers=["CPUExecutionProvider"])
+    assert session.get_outputs()[0].name == "weights"
 
 
 def test_sgan_takes_its_noise_as_an_input(tiny_prepared, tmp_path, capsys):
