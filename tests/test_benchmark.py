@@ -116,6 +116,17 @@ def test_benchmark_json_means_and_stds_over_seeds(bench):
     for label in ("RMSE (m)", "NLL (nats, m)", "95 % coverage", "Inference (ms per 1000 samples)"):
         assert label in md
     assert (bench / "benchmark.png").stat().st_size > 10_000 and (bench / "benchmark.svg").exists()
+    # By manoeuvre: each group's mean over seeds of the seeds' own group figures, and its table.
+    for group in ("lane_keep", "lane_change"):
+        runs = np.array([run["evaluation"]["by_maneuver"][group]["nll_nats_m"] for run in slstm["runs"]])
+        assert np.allclose(slstm["by_maneuver"][group]["nll_nats_m"], runs.mean(0), atol=1e-4)
+        n = slstm["by_maneuver"][group]["n_samples"]
+        assert (
+            f"### By manoeuvre: {group.replace('_', ' ').replace('keep', 'keeping').replace('change', 'changes')}" in md
+        )
+        assert f", {n} samples" in md
+    n_keep, n_change = (slstm["by_maneuver"][g]["n_samples"] for g in ("lane_keep", "lane_change"))
+    assert n_keep + n_change == n_test
     for seed in (0, 1):
         run = bench / "runs" / "slstm" / f"seed{seed}"
         assert json.loads((run / "run.json").read_text())["finished"] is True

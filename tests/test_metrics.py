@@ -43,8 +43,9 @@ def test_feet_conversion_equals_nll_of_the_same_gaussian_in_feet():
     assert NATS_M_TO_FT == pytest.approx(2.3762, abs=1e-4)
 
 
-def _batch(recording, vehicle, lat):
-    return {"recording": torch.tensor(recording), "vehicle": torch.tensor(vehicle), "lat_label": torch.tensor(lat)}
+def _batch(recording, vehicle, lat, lon=None):
+    out = {"recording": torch.tensor(recording), "vehicle": torch.tensor(vehicle), "lat_label": torch.tensor(lat)}
+    return out if lon is None else {**out, "lon_label": torch.tensor(lon)}
 
 
 def test_rmse_nll_coverage_per_sample_and_per_agent():
@@ -59,7 +60,7 @@ def test_rmse_nll_coverage_per_sample_and_per_agent():
     )
     m = TrajectoryMetrics()
     # Samples 0 and 1 are the same agent (recording 1, vehicle 7); sample 2 is another.
-    m.update(g, err, _batch([1, 1, 1], [7, 7, 8], [0, 1, 0]))
+    m.update(g, err, _batch([1, 1, 1], [7, 7, 8], [0, 1, 0], [1, 0, 1]))
     out = m.compute()
     assert out["n_samples"] == 3
     assert out["rmse_m"] == pytest.approx([math.sqrt((1 + 9 + 0) / 3)] * 5, abs=1e-4)
@@ -74,6 +75,10 @@ def test_rmse_nll_coverage_per_sample_and_per_agent():
     assert out["agent"]["n_agents"] == 2
     assert out["by_maneuver"]["lane_change"]["rmse_m"] == pytest.approx([3.0] * 5, abs=1e-4)
     assert out["by_maneuver"]["lane_keep"]["n_samples"] == 2
+    # Braking (samples 0 and 2, lane keep both): errors 1 and 0.
+    assert out["by_maneuver"]["braking"]["n_samples"] == 2
+    assert out["by_maneuver"]["braking"]["rmse_m"] == pytest.approx([math.sqrt(0.5)] * 5, abs=1e-4)
+    assert out["by_maneuver"]["braking"]["coverage95"] == pytest.approx([1.0] * 5, abs=1e-4)
 
 
 def test_calibrated_gaussian_covers_95_percent():

@@ -120,7 +120,7 @@ def test_evaluate_json(run, tmp_path, capsys):
         assert len(r[key]) == 5
     assert r["n_samples"] == len(PreparedData(run["data"]).split("test"))
     assert set(r["agent"]) >= {"rmse_m", "nll_nats_m", "nll_nats_ft", "coverage95"}
-    assert set(r["by_maneuver"]) == {"lane_keep", "lane_change"}
+    assert set(r["by_maneuver"]) == {"lane_keep", "lane_change", "braking"}
     np.testing.assert_allclose(
         np.array(r["nll_nats_ft"]) - np.array(r["nll_nats_m"]), 2 * np.log(1 / 0.3048), atol=2e-4
     )

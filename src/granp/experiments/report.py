@@ -16,7 +16,7 @@ from pathlib import Path
 from granp.core.atomic import atomic_path
 from granp.core.errors import GranpError
 from granp.evaluation.table import inference_row, markdown, table_one
-from granp.experiments.benchmark.results import describe, read_benchmark
+from granp.experiments.benchmark.results import describe, maneuver_tables, read_benchmark
 from granp.training.run_folder import RUN_INFO
 
 
@@ -125,6 +125,8 @@ def write_report(run: str | Path, benchmark: str | Path | None = None, sweep: st
         blocks += [("h2", "Benchmark (the paper's Table I, same harness for every model)"), ("p", describe(bench)),
                    ("p", f"Test split, {bench['models'][0]['n_samples']} samples:"),
                    ("table", header, rows + [inference_row(bench["models"])]),
+                   *(block for title, h, r in maneuver_tables(bench["models"])
+                     for block in (("p", f"By manoeuvre: {title}:"), ("table", h, r))),
                    ("p", f"Test samples with an ego ({ego[0]['n_samples']}, the subset PiP is comparable on):"),
                    ("table", *table_one(ego))]  # fmt: skip
         figure = Path(benchmark) / "benchmark.png"

@@ -16,10 +16,12 @@ import numpy as np
 import torch
 import torchmetrics
 
-from granp.core.protocol import FT, LAT_KEEP
+from granp.core.protocol import FT, LAT_KEEP, LON_BRAKE
 
 HORIZONS_S = [1, 2, 3, 4, 5]
-MANEUVERS = ("lane_keep", "lane_change")  # the groups of `by_maneuver`, by the truth's lateral manoeuvre
+MANEUVERS = ("lane_keep", "lane_change")  # the lateral groups of `by_maneuver`, by the truth's lateral manoeuvre
+# `by_maneuver` also has "braking": the samples whose future brakes (CS-LSTM's longitudinal class), any lateral one.
+GROUPS = (*MANEUVERS, "braking")
 NATS_M_TO_FT = 2 * math.log(1 / FT)  # NLL_ft = NLL_m + 2 ln(1 / 0.3048)
 
 
@@ -62,18 +64,19 @@ class TrajectoryMetrics(SampleStates):
     """Accumulates per-sample errors at the horizons; `compute()` averages them."""
 
     def __init__(self, rate_hz: int = 5):
-        super().__init__(("sq_err", "nll", "inside", "agent", "lat"))
+        super().__init__(("sq_err", "nll", "inside", "agent", "lat", "lon"))
         self.steps = horizon_steps(rate_hz)
 
     @torch.no_grad()
     def update(self, pred, fut: torch.Tensor, batch: dict) -> None:
         s = self.steps
         self._append(sq_err=squared_error(pred, fut, s), nll=pred.nll(fut)[:, s].double(), inside=pred.inside(fut)[:, s],
-                     agent=torch.stack([batch["recording"], batch["vehicle"]], -1), lat=batch["lat_label"])  # fmt: skip
+                     agent=torch.stack([batch["recording"], batch["vehicle"]], -1), lat=batch["lat_label"],
+                     lon=batch.get("lon_label", torch.zeros_like(batch["lat_label"])))  # fmt: skip
 
     def compute(self) -> dict:
         a = self.arrays()
-        sq, nll, inside, agent, lat = (a[k] for k in self.names)
+        sq, nll, inside, agent, lat, lon = (a[k] for k in self.names)
         out = _summary(sq, nll, inside)
         _, groups = np.unique(agent, axis=0, return_inverse=True)
         groups = groups.ravel()
@@ -82,7 +85,7 @@ class TrajectoryMetrics(SampleStates):
         out["agent"] = {**_summary(*per_agent), "n_agents": int(groups.max() + 1)}
         out["by_maneuver"] = {
             name: _summary(sq[sel], nll[sel], inside[sel])
-            for name, sel in zip(MANEUVERS, (lat == LAT_KEEP, lat != LAT_KEEP))
+            for name, sel in zip(GROUPS, (lat == LAT_KEEP, lat != LAT_KEEP, lon == LON_BRAKE))
         }
         return out
 

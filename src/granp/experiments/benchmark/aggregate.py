@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from granp.evaluation.table import finite
+from granp.metrics.trajectory import GROUPS
 
 # Keys of every evaluation (granp.evaluation.evaluate.evaluate); anything else numeric is a model's extra figure.
 STANDARD_KEYS = {
@@ -46,6 +47,7 @@ def aggregate(name: str, runs: list[dict], labels: dict[str, str] | None = None)
         if mean is not None:
             extras[key] = {"mean": mean, "std": std, "label": (labels or {}).get(key, key)}
     entry["extras"] = extras
+    entry["by_maneuver"] = _by_maneuver(entry, evals)
     entry["notes"] = sorted({e["note"] for e in evals if e.get("note")})
     entry["used"] = {
         k: [(r.get("used") or {}).get(k) for r in runs] for k in ("steps", "samples_seen", "epochs", "stopped_by")
@@ -53,3 +55,19 @@ def aggregate(name: str, runs: list[dict], labels: dict[str, str] | None = None)
     entry["used"]["batch_size"] = [r.get("batch_size") for r in runs]
     entry["runs"] = runs
     return entry
+
+
+def _by_maneuver(entry: dict, evals: list[dict]) -> dict:
+    """{group: the group's RMSE, NLL and coverage, mean and standard deviation over seeds} for the groups
+    of granp.metrics.trajectory.GROUPS that every seed's evaluation has samples of."""
+    out = {}
+    for group in GROUPS:
+        parts = [(e.get("by_maneuver") or {}).get(group) or {} for e in evals]
+        if not all(p.get("n_samples") for p in parts):
+            continue
+        g = {k: entry[k] for k in ("model", "horizons_s", "likelihood")}
+        g["n_samples"] = parts[0]["n_samples"]
+        for key in ("rmse_m", "nll_nats_m", "coverage95"):
+            g[key], g[f"{key}_std"] = _mean_std([p.get(key) for p in parts])
+        out[group] = g
+    return out

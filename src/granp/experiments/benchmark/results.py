@@ -11,7 +11,7 @@ from pathlib import Path
 from granp.core.atomic import atomic_path
 from granp.core.errors import GranpError
 from granp.evaluation.table import fmt, inference_row, markdown, table_one, training_rows
-from granp.metrics.trajectory import HORIZONS_S
+from granp.metrics.trajectory import GROUPS, HORIZONS_S
 
 SCHEMA = "granp.benchmark/2"
 
@@ -58,6 +58,23 @@ def describe(summary: dict) -> str:
             f"{inf.get('warmup_batches')} warm-up batch.")  # fmt: skip
 
 
+GROUP_TITLES = {
+    "lane_keep": "lane keeping (the future stays in its lane)",
+    "lane_change": "lane changes (the future changes lane)",
+    "braking": "braking (the future brakes, CS-LSTM's longitudinal class)",
+}
+
+
+def maneuver_tables(results: list[dict]) -> list[tuple[str, list[str], list[list[str]]]]:
+    """(title, header, rows) of Table I on each manoeuvre group's test samples, for the models that have it."""
+    out = []
+    for group in GROUPS:
+        entries = [r["by_maneuver"][group] for r in results if group in (r.get("by_maneuver") or {})]
+        if entries:
+            out.append((f"{GROUP_TITLES[group]}, {entries[0]['n_samples']} samples", *table_one(entries)))
+    return out
+
+
 def format_markdown(summary: dict) -> str:
     """Table I on the test split (primary) and on the samples with an ego, what training used, each model's extras."""
     results = summary["models"]
@@ -68,6 +85,8 @@ def format_markdown(summary: dict) -> str:
              "—: the model has no such figure (S-GAN has no likelihood).", ""]  # fmt: skip
     header, rows = table_one(results)
     lines.append(markdown(header, rows + [inference_row(results)]))
+    for title, header_g, rows_g in maneuver_tables(results):
+        lines += ["", f"### By manoeuvre: {title}", "", markdown(header_g, rows_g)]
     if not summary.get("ckpt_dir"):
         lines += [
             "",
