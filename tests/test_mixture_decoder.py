@@ -139,3 +139,26 @@ def test_online_calibration_scales_a_mixture_about_its_mean():
     assert 1.6 < ratio.median().item() < 2.4
     torch.testing.assert_close(calibrated.mean, narrow.mean)
     assert calibrated.nll(fut)[late].mean() < narrow.nll(fut)[late].mean()
+
+
+@pytest.mark.slow
+def test_the_predictor_gives_a_mixtures_modes_and_its_moment_matched_gaussian(tiny_prepared, tmp_path):
+    from conftest import TINY_MODEL_OPTIONS
+    from granp.serving.predictor import Predictor
+    from granp.training.config import TrainConfig
+    from granp.training.train import train
+
+    cfg = TrainConfig(model="granp", options={**TINY_MODEL_OPTIONS["granp"], "modes": 3}, max_steps=2, batch_size=32)
+    ckpt = train(tiny_prepared, tmp_path / "run", cfg, progress=False)
+    predictor = Predictor.load(ckpt, device="cpu")
+    highd = tiny_prepared.parent / "highd"
+    frame = 300
+    out = predictor.predict_recording(highd, frame=frame, recording_id=1)
+    one = next(iter(out.values()))
+    assert one["weights"].shape == (3,) and abs(one["weights"].sum() - 1) < 1e-5
+    assert one["modes_mean_xy"].shape == (3, 25, 2) and one["modes_cov_xy"].shape == (3, 25, 2, 2)
+    w = one["weights"][:, None, None]
+    np.testing.assert_allclose(one["mean_xy"], (w * one["modes_mean_xy"]).sum(0), atol=1e-4)
+    d = one["modes_mean_xy"] - one["mean_xy"]
+    cov = (w[..., None] * (one["modes_cov_xy"] + d[..., :, None] * d[..., None, :])).sum(0)
+    np.testing.assert_allclose(one["cov_xy"], cov, rtol=1e-4, atol=1e-4)

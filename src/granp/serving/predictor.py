@@ -16,6 +16,10 @@ calibration=OnlineCalibration())` also scales the covariances by how wrong the
 predictions of the seconds before were on the states observed by the frame
 (granp.evaluation.online_calibration).
 
+A model that predicts a mixture (GRANP with `modes` > 1, CS-LSTM, ...) gives its moment-matched
+Gaussian as "mean_xy" and "cov_xy", and its modes too: "weights" [K], "modes_mean_xy" [K, 25, 2] and
+"modes_cov_xy" [K, 25, 2, 2].
+
 A recording given as a folder is read once and kept (the last one, until one of its CSV files
 changes), so calling `predict_recording` with the same folder again does not read it again; passing
 a Recording (granp.read_recording) never reads anything.
@@ -29,6 +33,7 @@ import numpy as np
 import pandas as pd
 import torch
 
+from granp.core.distributions import BivariateGaussian, GaussianMixture
 from granp.core.errors import GranpError
 from granp.core.protocol import Protocol
 from granp.data.prepared import PreparedData, SampleSet
@@ -113,18 +118,27 @@ class Predictor:
         return self.module.device
 
     @torch.no_grad()
-    def predict(self, batch: dict) -> tuple[torch.Tensor, torch.Tensor]:
-        """Mean [B, 25, 2] and covariance [B, 25, 2, 2] in the travel frame (lat, lon), relative to the target at t;
-        computed on the model's device, returned on the CPU. A model that predicts a mixture (GRANP with
-        `modes` > 1, CS-LSTM, ...) gives the mixture's mean and covariance (its moment-matched Gaussian)."""
+    def predict_distribution(self, batch: dict):
+        """The model's own prediction for `batch`, on the CPU: a BivariateGaussian (mean [B, 25, 2], ...) or,
+        for a model that predicts a mixture (GRANP with `modes` > 1, CS-LSTM, ...), a GaussianMixture
+        (weights [B, K], components [B, K, 25, ...]); travel frame (lat, lon), relative to the target at t."""
         from lightning.fabric.utilities.apply_func import move_data_to_device
-
-        from granp.core.distributions import GaussianMixture
 
         g = self.module.model.predict(move_data_to_device(batch, self.device))
         if isinstance(g, GaussianMixture):
+            c = g.components
+            comp = BivariateGaussian(c.mean.cpu(), c.sigma.cpu(), c.rho.cpu())
+            return GaussianMixture(g.weights.cpu(), comp, g.hdr_samples, g.seed, g.point)
+        return BivariateGaussian(g.mean.cpu(), g.sigma.cpu(), g.rho.cpu())
+
+    def predict(self, batch: dict) -> tuple[torch.Tensor, torch.Tensor]:
+        """Mean [B, 25, 2] and covariance [B, 25, 2, 2] in the travel frame (lat, lon), relative to the target at t;
+        computed on the model's device, returned on the CPU. A model that predicts a mixture gives the
+        mixture's mean and covariance (its moment-matched Gaussian)."""
+        g = self.predict_distribution(batch)
+        if isinstance(g, GaussianMixture):
             g = g.moment_matched()
-        return g.mean.cpu(), g.cov.cpu()
+        return g.mean, g.cov
 
     def predict_prepared(self, data: str | Path, split: str = "test", indices=None, batch_size: int = 1024) -> dict:
         """Predictions for prepared samples, with their ids (recording, vehicle, frame)."""
@@ -233,9 +247,15 @@ class Predictor:
             if empty_ok:
                 return out
             raise GranpError(self._no_history(rec, frame, vehicles))
-        mean, cov = self._predict_rows(f, rows, frame, rec.frame_rate)
+        dist = self._predict_rows(f, rows, frame, rec.frame_rate)
+        mm = dist.moment_matched() if isinstance(dist, GaussianMixture) else dist
+        mean, cov = mm.mean, mm.cov
         if calibration is not None:
-            cov = self._calibrated(f, rows, frame, rec.frame_rate, cov, calibration)
+            calibrated = self._calibrated(f, rows, frame, rec.frame_rate, cov, calibration)
+            if isinstance(dist, GaussianMixture):  # stretched about its mean by the same factor as its covariance
+                dist = dist.scaled((calibrated[..., 0, 0] / cov[..., 0, 0]).sqrt().to(mean.dtype))
+            cov = calibrated
+        modes = _modes_xy(dist) if isinstance(dist, GaussianMixture) else None
         sign = np.where(f["direction"][rows] == 2, 1.0, -1.0)[:, None]
         steps = np.arange(1, proto.fut_steps + 1) * rec.frame_rate / proto.rate_hz
         for i, r in enumerate(rows):
@@ -245,6 +265,13 @@ class Predictor:
             mean_xy = np.stack([sign[i] * lon, sign[i] * lat], -1)
             cov_xy = cov[i].numpy()[:, ::-1, ::-1].copy()
             out[int(f["vehicle"][r])] = {"frames": frame + steps, "mean_xy": mean_xy, "cov_xy": cov_xy}
+            if modes is not None:
+                weights, m_lat, m_lon, m_cov = (x[i] for x in modes)
+                out[int(f["vehicle"][r])].update(
+                    weights=weights,
+                    modes_mean_xy=np.stack([sign[i] * (f["lon"][r] + m_lon), sign[i] * (f["lat"][r] + m_lat)], -1),
+                    modes_cov_xy=m_cov,
+                )
         return out
 
     def _no_history(self, rec: Recording, frame: int, vehicles) -> str:
@@ -262,8 +289,8 @@ class Predictor:
         seconds = (proto.hist_steps - 1) / proto.rate_hz
         return f"recording {rec.id}, frame {frame}: {who} with a full {seconds:g} s history ({hint})"
 
-    def _predict_rows(self, f: dict, rows: np.ndarray, frame: int, fps: float) -> tuple[torch.Tensor, torch.Tensor]:
-        """Predictions of the resampled recording's `rows` (5 Hz steps k, k = 0 at `frame`)."""
+    def _predict_rows(self, f: dict, rows: np.ndarray, frame: int, fps: float):
+        """The predicted distribution of the resampled recording's `rows` (5 Hz steps k, k = 0 at `frame`)."""
         proto = self.protocol
         ptr, nbr_row, nbr_cell = neighbours_in_grid(f, rows.astype(np.int32), proto)
         samples = {
@@ -277,7 +304,7 @@ class Predictor:
         }
         # With scene context, the model builds each scene's context from the recording's past before its step.
         ds = self.module.model.prediction_set(SampleSet(f, samples, proto, "recording", has_future=False))
-        return self.predict(ds[np.arange(len(rows))])
+        return self.predict_distribution(ds[np.arange(len(rows))])
 
     def _calibrated(self, f: dict, rows: np.ndarray, frame: int, fps: float, cov: torch.Tensor,
                     calibration: OnlineCalibration) -> torch.Tensor:  # fmt: skip
@@ -289,7 +316,10 @@ class Predictor:
         past = np.flatnonzero(np.isin(f["k"], -back) & (index - f["first_row"] >= proto.hist_steps - 1))
         if not len(past):
             return cov
-        mean_p, cov_p = self._predict_rows(f, past, frame, fps)
+        past_pred = self._predict_rows(f, past, frame, fps)
+        if isinstance(past_pred, GaussianMixture):
+            past_pred = past_pred.moment_matched()
+        mean_p, cov_p = past_pred.mean, past_pred.cov
         ahead = np.arange(1, proto.fut_steps + 1)
         later = past[:, None] + ahead
         seen = (later <= f["last_row"][past][:, None]) & (f["k"][past][:, None] + ahead <= 0)
@@ -299,6 +329,13 @@ class Predictor:
         keys = np.stack([f["recording"][past], f["direction"][past], f["k"][past]], -1)
         query = np.stack([f["recording"][rows], f["direction"][rows], f["k"][rows]], -1)
         return calibration.calibrate(mean_p, cov_p, truth, keys, query, cov).to(cov.dtype)
+
+
+def _modes_xy(g: GaussianMixture) -> tuple[np.ndarray, ...]:
+    """A mixture's weights [B, K] and its components' lat, lon offsets [B, K, 25] and covariances
+    [B, K, 25, 2, 2] with the axes in the recording's (x, y) order (the sign of the direction cancels)."""
+    m = g.components.mean.numpy()
+    return g.weights.numpy(), m[..., 0], m[..., 1], g.components.cov.numpy()[..., ::-1, ::-1].copy()
 
 
 def _stamps(folder: Path, recording_id: int) -> tuple:
