@@ -122,6 +122,20 @@ CASES = [
         _set("lowerLaneMarkings", 0, "1;x"),
         "01_recordingMeta.csv: line 2, column 'lowerLaneMarkings': expected ';'-separated numbers",
     ),
+    # Plausible-looking garbage: a new user's broken export.
+    ("tracksMeta", _set("class", 1, "-inf"), "01_tracksMeta.csv: line 3, column 'class': unknown class '-inf'"),
+    (
+        "tracks",
+        lambda t: t.rename(columns={"height": "precedingXVelocity", "precedingXVelocity": "height"}),
+        "01_tracks.csv: line 2, column 'height': ",
+    ),
+    ("tracks", _set("height", 5, "0"), "01_tracks.csv: line 7, column 'height': 0 m is not a plausible vehicle width"),
+    ("tracksMeta", _set("width", 2, "-4.5"), "01_tracksMeta.csv: line 4, column 'width': -4.5 m is not a plausible"),
+    (
+        "recordingMeta",
+        _set("lowerLaneMarkings", 0, "30;25;21"),
+        "01_recordingMeta.csv: line 2, column 'lowerLaneMarkings': need none or at least two ascending values",
+    ),
 ]
 
 
@@ -134,9 +148,18 @@ def test_validation_errors_name_file_row_and_problem(tmp_path, recording, kind, 
     assert "\n" not in str(err.value)
 
 
+def test_implausible_values_are_refused_before_anything_is_written(tmp_path, recording):
+    recording.tracks_meta.loc[1, "class"] = "Spaceship"
+    with pytest.raises(GranpError, match="line 3, column 'class': unknown class 'Spaceship' .expected Car or Truck."):
+        write_recording(recording, tmp_path / "out")
+    assert not (tmp_path / "out").exists()
+
+
 def test_cli_reports_bad_input_on_one_line_with_status_2(tmp_path, recording):
     _corrupt(tmp_path, recording, "tracks", _set("y", 3, "1.2.3"))
-    proc = subprocess.run([sys.executable, "-m", "granp.cli", "inspect", str(tmp_path)], capture_output=True, text=True)
+    proc = subprocess.run(
+        [sys.executable, "-m", "granp.cli", "inspect", "--recordings", str(tmp_path)], capture_output=True, text=True
+    )
     assert proc.returncode == 2
     assert proc.stdout == ""
     lines = proc.stderr.strip().splitlines()
@@ -171,5 +194,5 @@ def test_atomic_write_keeps_old_file_on_failure(tmp_path, recording, monkeypatch
 
 
 def test_inspect_missing_folder_exit_2(tmp_path, capsys):
-    assert main(["inspect", str(tmp_path / "nope")]) == 2
+    assert main(["inspect", "--recordings", str(tmp_path / "nope")]) == 2
     assert "not a folder" in capsys.readouterr().err

@@ -25,7 +25,7 @@ from granp.io.highd_schema import (
     SCHEMAS,
     parse_markings,
 )
-from granp.io.highd_validation import validate_recording
+from granp.io.highd_validation import check_plausible, validate_recording
 
 _FILE_RE = re.compile(r"^(\d+)_tracks\.csv$")
 
@@ -93,11 +93,13 @@ def read_recordings(directory: str | Path, ids: list[int] | None = None) -> list
 def write_recording(rec: Recording, directory: str | Path, image: bool = True) -> dict[str, Path]:
     """Write the recording in highD's layout; each file appears complete or not at all.
 
-    The recording meta is written last, so its presence marks a finished recording.
+    The recording meta is written last, so its presence marks a finished recording. Implausible
+    values (granp.io.highd_validation.check_plausible) are refused before anything is written.
     """
     directory = Path(directory)
-    directory.mkdir(parents=True, exist_ok=True)
     paths = recording_paths(directory, rec.id)
+    check_plausible(rec, paths)  # a converter's output is checked as a reader would check it, before any file
+    directory.mkdir(parents=True, exist_ok=True)
     for kind, table in (("tracks", rec.tracks), ("tracksMeta", rec.tracks_meta)):
         _write_table(table, SCHEMAS[kind], paths[kind])
     if image:

@@ -76,3 +76,12 @@ def parse_markings(text: str) -> list[float]:
 
 def format_markings(values) -> str:
     return ";".join(f"{v:.2f}" for v in values)
+
+
+# Vehicle classes highD writes (and every converter maps onto: NGSIM's motorcycles become Car).
+CLASSES = ("Car", "Truck")
+# Plausible box sizes in metres: `width` is a vehicle's length, `height` its width (highD's naming). The
+# longest EU road train is 25.25 m and the widest vehicle allowed on a road 2.60 m; the bounds leave room
+# for a tracker's box, and catch a column of speeds, of zeros or of another quantity read as a size.
+LENGTH_RANGE_M = (0.5, 30.0)
+WIDTH_RANGE_M = (0.3, 4.0)

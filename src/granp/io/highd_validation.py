@@ -8,7 +8,7 @@ import numpy as np
 import pandas as pd
 
 from granp.core.errors import GranpError
-from granp.io.highd_schema import DRIVING_DIRECTIONS, parse_markings
+from granp.io.highd_schema import CLASSES, DRIVING_DIRECTIONS, LENGTH_RANGE_M, WIDTH_RANGE_M, parse_markings
 
 
 def validate_recording(rec, paths: dict[str, Path]) -> None:
@@ -42,6 +42,7 @@ def validate_recording(rec, paths: dict[str, Path]) -> None:
                 f"{p_meta}: line {row + 2}, column 'drivingDirection': vehicle {meta['id'].iloc[row]} drives in direction "
                 f"{direction}, but {p_rmeta.name} has no {col}"
             )
+    check_plausible(rec, paths)
     dup = meta["id"].duplicated().to_numpy()
     if dup.any():
         row = int(np.flatnonzero(dup)[0])
@@ -94,3 +95,28 @@ def validate_recording(rec, paths: dict[str, Path]) -> None:
         raise GranpError(
             f"{p_rmeta}: line 2, column 'numVehicles': says {int(rmeta['numVehicles'].iloc[0])}, but {p_meta.name} lists {len(meta)}"
         )
+
+
+def check_plausible(rec, paths: dict[str, Path]) -> None:
+    """Values that parse but cannot be real: a class outside CLASSES, a vehicle length or width outside
+    LENGTH_RANGE_M / WIDTH_RANGE_M (in tracks and tracksMeta); one line naming the file, line and column."""
+    meta = rec.tracks_meta
+    if "class" in meta:
+        bad = ~meta["class"].isin(CLASSES).to_numpy()
+        if bad.any():
+            row = int(np.flatnonzero(bad)[0])
+            raise GranpError(f"{paths['tracksMeta']}: line {row + 2}, column 'class': unknown class "
+                             f"'{meta['class'].iloc[row]}' (expected {' or '.join(CLASSES)})")  # fmt: skip
+    for kind, table in (("tracksMeta", meta), ("tracks", rec.tracks)):
+        for col, what, (lo, hi) in (
+            ("width", "vehicle length", LENGTH_RANGE_M),
+            ("height", "vehicle width", WIDTH_RANGE_M),
+        ):
+            if col not in table:
+                continue
+            values = table[col].to_numpy()
+            bad = ~((values >= lo) & (values <= hi))
+            if bad.any():
+                row = int(np.flatnonzero(bad)[0])
+                raise GranpError(f"{paths[kind]}: line {row + 2}, column '{col}': {values[row]:g} m is not a plausible "
+                                 f"{what} (expected {lo:g}-{hi:g} m)")  # fmt: skip
