@@ -167,7 +167,7 @@ TINY_MODEL_OPTIONS = {
     "granp-paper": TINY_CONFIG["options"],
     "slstm": {"encoder_size": 16, "decoder_size": 16, "input_embedding": 8, "dyn_embedding": 8, "social_fc": 8,
               "pretrain_epochs": 0},
-    "slstm_ar": {"embedding": 8, "social_embedding": 8, "hidden": 16},
+    "slstm-ar": {"embedding": 8, "social_embedding": 8, "hidden": 16},
     "cslstm": {"encoder_size": 16, "decoder_size": 16, "input_embedding": 8, "dyn_embedding": 8,
                "conv1_filters": 8, "conv2_filters": 4, "pretrain_epochs": 0},
     "nlslstm": {"encoder_size": 16, "decoder_size": 16, "input_embedding": 8, "dyn_embedding": 8,

@@ -17,7 +17,7 @@ from granp.training.checkpoints import load_checkpoint
 from granp.training.config import TrainConfig
 from granp.training.train import train
 
-BASELINES = ["slstm", "slstm_ar", "cslstm", "nlslstm", "sgan"]
+BASELINES = ["slstm", "slstm-ar", "cslstm", "nlslstm", "sgan"]
 
 
 pytestmark = pytest.mark.usefixtures("one_thread")

@@ -13,7 +13,7 @@ BAD = [
     ("granp", {"z_sigma_min": 0.0}, "option 'z_sigma_min': must be positive, got 0.0"),
     ("granp", {"kl_weight": -1.0}, "option 'kl_weight': must be 0 or positive, got -1.0"),
     ("slstm", {"social_fc": 0}, "option 'social_fc': must be at least 1, got 0"),
-    ("slstm_ar", {"lane_width_m": 0.0}, "option 'lane_width_m': must be positive, got 0.0"),
+    ("slstm-ar", {"lane_width_m": 0.0}, "option 'lane_width_m': must be positive, got 0.0"),
     ("cslstm", {"pretrain_epochs": -1}, "option 'pretrain_epochs': must be at least 0, got -1"),
     ("nlslstm", {"attention_dim": 10, "heads": 4}, "option 'heads': must be a divisor of attention_dim (10), got 4"),
     ("pip", {"conv2_filters": 0}, "option 'conv2_filters': must be at least 1, got 0"),

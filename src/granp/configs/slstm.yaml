@@ -1,6 +1,6 @@
 # S-LSTM as the CS-LSTM paper compares it (Deo & Trivedi, CVPRW 2018): CS-LSTM's encoder-decoder
 # with fully connected social pooling and a uni-modal decoder; CS-LSTM's schedule (Adam 0.001,
-# batch 128, clipping at 10, 5 MSE then 3 NLL epochs). Alahi's autoregressive model: slstm_ar.yaml.
+# batch 128, clipping at 10, 5 MSE then 3 NLL epochs). Alahi's autoregressive model: slstm-ar.yaml.
 model: slstm
 lr: 0.001
 batch_size: 128

@@ -48,8 +48,10 @@ def read_checkpoint(path: str | Path) -> dict:
 
 
 def checkpoint_model(path: str | Path) -> str:
-    """The model name a checkpoint holds (granp, slstm, ...)."""
-    return str(read_checkpoint(path)["hyper_parameters"]["config"].get("model"))
+    """The model name a checkpoint holds (granp, slstm, ...); an old name (slstm_ar) as it is called now."""
+    from granp.models.registry import canonical_name
+
+    return canonical_name(str(read_checkpoint(path)["hyper_parameters"]["config"].get("model")))
 
 
 def load_checkpoint(
@@ -60,14 +62,16 @@ def load_checkpoint(
     `model` refuses a checkpoint of another model; `needs_graph_attention` one of a model without
     graph attention (TrajectoryModel.has_graph_attention). Both with one line naming the file.
     """
-    from granp.models.registry import model_class
+    from granp.models.registry import canonical_name, model_class
     from granp.training.lit_model import LitModel
 
     path = Path(path)
     ckpt = read_checkpoint(path)
     hp = ckpt["hyper_parameters"]
     kind = hp["config"].get("model")
-    if model is not None and kind != model:
+    if isinstance(kind, str):
+        kind = canonical_name(kind)  # a checkpoint saved under a model's old name (slstm_ar) loads
+    if model is not None and kind != canonical_name(model):
         raise GranpError(f"{path}: a {kind} checkpoint, not {model}")
     try:
         cls = model_class(kind)
