@@ -9,6 +9,14 @@ from granp.core.errors import GranpError
 from granp.training.config import TrainConfig
 
 
+def _exit_code(argv) -> int:
+    """main's status, also for a value argparse refuses (its choices) with SystemExit(2)."""
+    try:
+        return main(argv)
+    except SystemExit as exc:
+        return exc.code
+
+
 def _one_line_error(capsys, *parts) -> str:
     lines = capsys.readouterr().err.strip().splitlines()
     assert len(lines) == 1, lines
@@ -70,7 +78,9 @@ def test_bad_hardware_option_is_one_line_exit_2_and_writes_nothing(tiny_prepared
     if option == ["--accelerator", "cuda"] and torch.cuda.is_available():
         pytest.skip("this machine has a GPU")
     out = tmp_path / "run"
-    code = main(["train", "--data", str(tiny_prepared), "--out", str(out), "--max-steps", "1", "--quiet", *option])
+    code = _exit_code(
+        ["train", "--data", str(tiny_prepared), "--out", str(out), "--max-steps", "1", "--quiet", *option]
+    )
     assert code == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and ("error:" in err[0]) and (option[-1] in err[0]), err
@@ -79,11 +89,11 @@ def test_bad_hardware_option_is_one_line_exit_2_and_writes_nothing(tiny_prepared
 
 def test_sweep_and_benchmark_check_hardware_before_any_run(tiny_prepared, tmp_path, capsys):
     sweep_out, bench_out = tmp_path / "sweep", tmp_path / "bench"
-    assert main(["sweep", "--data", str(tiny_prepared), "--hidden", "16", "--heads", "2", "--out", str(sweep_out),
-                 "--max-steps", "2", "--precision", "3"]) == 2  # fmt: skip
+    assert _exit_code(["sweep", "--data", str(tiny_prepared), "--hidden", "16", "--heads", "2", "--out", str(sweep_out),
+                       "--max-steps", "2", "--precision", "3"]) == 2  # fmt: skip
     _one_line_error(capsys, "precision", "'3'")
-    assert main(["benchmark", "--data", str(tiny_prepared), "--models", "cv,granp", "--out", str(bench_out),
-                 "--max-steps", "2", "--strategy", "nope"]) == 2  # fmt: skip
+    assert _exit_code(["benchmark", "--data", str(tiny_prepared), "--models", "cv,granp", "--out", str(bench_out),
+                       "--max-steps", "2", "--strategy", "nope"]) == 2  # fmt: skip
     _one_line_error(capsys, "strategy", "'nope'")
     assert not sweep_out.exists() and not (bench_out / "runs").exists()
 
@@ -101,7 +111,7 @@ def test_evaluate_and_predictor_on_a_chosen_device(tiny_run, tmp_path, capsys):
     results = []
     for device in ("cpu", "auto"):
         path = tmp_path / f"eval_{device}.json"
-        assert main(["evaluate", "--model", "granp", "--ckpt", str(ckpt), "--data", data, "--device", device,
+        assert main(["evaluate", "--ckpt", str(ckpt), "--data", data, "--accelerator", device,
                      "--json", str(path), "--quiet"]) == 0  # fmt: skip
         results.append(json.loads(path.read_text()))
     auto = "cuda" if torch.cuda.is_available() else "cpu"
@@ -118,7 +128,7 @@ def test_evaluate_and_predictor_on_a_chosen_device(tiny_run, tmp_path, capsys):
     with pytest.raises(GranpError, match="device 'toaster'"):
         resolve_device("toaster")
     if not torch.cuda.is_available():
-        assert main(["evaluate", "--model", "granp", "--ckpt", str(ckpt), "--data", data, "--device", "cuda"]) == 2
+        assert main(["evaluate", "--ckpt", str(ckpt), "--data", data, "--accelerator", "cuda"]) == 2
         _one_line_error(capsys, "device 'cuda'", "no CUDA GPU")
 
 

@@ -10,7 +10,7 @@ from granp.io.highd import write_recording
 
 def test_inspect_json_known_answers(tmp_path, capsys):
     write_recording(handmade_recording(), tmp_path)
-    assert main(["inspect", str(tmp_path), "--json"]) == 0
+    assert main(["inspect", "--recordings", str(tmp_path), "--json"]) == 0
     s = json.loads(capsys.readouterr().out)["recordings"][0]
     assert (s["vehicles"], s["cars"], s["trucks"]) == (5, 4, 1)
     assert s["duration_s"] == 4.0
@@ -28,7 +28,7 @@ def test_inspect_json_known_answers(tmp_path, capsys):
 
 def test_inspect_text(tmp_path, capsys):
     write_recording(handmade_recording(), tmp_path)
-    assert main(["inspect", str(tmp_path)]) == 0
+    assert main(["inspect", "--recordings", str(tmp_path)]) == 0
     out = capsys.readouterr().out
     assert "5 vehicles (4 cars, 1 trucks)" in out and "collisions: 0" in out
 
@@ -59,13 +59,13 @@ def test_time_space_points_known_answers():
 def test_inspect_plot_writes_a_png(tmp_path, capsys):
     write_recording(handmade_recording(), tmp_path / "highd")
     out = tmp_path / "figs" / "ts.png"
-    assert main(["inspect", str(tmp_path / "highd"), "--plot", str(out)]) == 0
+    assert main(["inspect", "--recordings", str(tmp_path / "highd"), "--plot", str(out)]) == 0
     assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert not list(out.parent.glob(".*tmp*"))
 
 
 def test_inspect_plot_needs_png(tmp_path, capsys):
     write_recording(handmade_recording(), tmp_path)
-    assert main(["inspect", str(tmp_path), "--plot", str(tmp_path / "ts.jpg")]) == 2
+    assert main(["inspect", "--recordings", str(tmp_path), "--plot", str(tmp_path / "ts.jpg")]) == 2
     assert "expected a .png file name" in capsys.readouterr().err
     assert not (tmp_path / "ts.jpg").exists()

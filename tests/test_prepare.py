@@ -221,7 +221,7 @@ def test_summary_resume_and_determinism(tmp_path, capsys):
     for i in (1, 2):
         write_recording(synthetic_recording(vehicles, recording_id=i), tmp_path / "highd")
     out = tmp_path / "prep"
-    assert main(["prepare", "--highd", str(tmp_path / "highd"), "--out", str(out)]) == 0
+    assert main(["prepare", "--recordings", str(tmp_path / "highd"), "--out", str(out)]) == 0
     summary = json.loads((out / "summary.json").read_text())
     assert summary["format_version"] == 2 and summary["protocol"]["hist_steps"] == 16
     assert set(summary["files"]) == {"frames.npz", "train.npz", "val.npz", "test.npz", "stats.json"}
@@ -236,12 +236,12 @@ def test_summary_resume_and_determinism(tmp_path, capsys):
 
     before = {p.name: (p.stat().st_mtime_ns, p.read_bytes()) for p in (out / "parts").iterdir()}
     outputs = {p.name: p.read_bytes() for p in out.iterdir() if p.is_file()}
-    assert main(["prepare", "--highd", str(tmp_path / "highd"), "--out", str(out)]) == 0
+    assert main(["prepare", "--recordings", str(tmp_path / "highd"), "--out", str(out)]) == 0
     after = {p.name: (p.stat().st_mtime_ns, p.read_bytes()) for p in (out / "parts").iterdir()}
     assert before == after  # parts reused, not redone
     assert outputs == {p.name: p.read_bytes() for p in out.iterdir() if p.is_file()}
     # A fresh run from nothing gives byte-identical outputs.
-    assert main(["prepare", "--highd", str(tmp_path / "highd"), "--out", str(tmp_path / "again")]) == 0
+    assert main(["prepare", "--recordings", str(tmp_path / "highd"), "--out", str(tmp_path / "again")]) == 0
     assert outputs == {p.name: p.read_bytes() for p in (tmp_path / "again").iterdir() if p.is_file()}
     assert not list(out.rglob("*.tmp*"))
 
@@ -254,7 +254,7 @@ def test_bad_recording_stops_or_is_skipped(tmp_path, capsys):
     lines = bad.read_text().splitlines()
     lines[5] = lines[5].replace(lines[5].split(",")[2], "oops", 1)
     bad.write_text("\n".join(lines) + "\n")
-    argv = ["prepare", "--highd", str(tmp_path / "highd"), "--out", str(tmp_path / "prep")]
+    argv = ["prepare", "--recordings", str(tmp_path / "highd"), "--out", str(tmp_path / "prep")]
     assert main(argv) == 2
     assert "02_tracks.csv: line 6, column 'x': non-numeric value 'oops'" in capsys.readouterr().err
     assert not (tmp_path / "prep" / "summary.json").exists()

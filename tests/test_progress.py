@@ -27,17 +27,17 @@ def highd(tmp_path_factory):
 def test_prepare_bar_on_a_terminal_off_with_quiet_or_a_pipe(highd, tmp_path, capsys, monkeypatch):
     term = _Terminal()
     monkeypatch.setattr(sys, "stderr", term)
-    assert main(["prepare", "--highd", str(highd), "--out", str(tmp_path / "a")]) == 0
+    assert main(["prepare", "--recordings", str(highd), "--out", str(tmp_path / "a")]) == 0
     assert "recordings:" in term.getvalue() and "/2 [" in term.getvalue()
     out = capsys.readouterr().out
     assert out.count("recording 0") == 2 and "wrote" in out  # the per-recording lines stay on stdout
 
     quiet = _Terminal()
     monkeypatch.setattr(sys, "stderr", quiet)
-    assert main(["prepare", "--highd", str(highd), "--out", str(tmp_path / "b"), "--quiet"]) == 0
+    assert main(["prepare", "--recordings", str(highd), "--out", str(tmp_path / "b"), "--quiet"]) == 0
     assert quiet.getvalue() == ""
     monkeypatch.undo()
-    assert main(["prepare", "--highd", str(highd), "--out", str(tmp_path / "c")]) == 0
+    assert main(["prepare", "--recordings", str(highd), "--out", str(tmp_path / "c")]) == 0
     assert capsys.readouterr().err == ""  # not a terminal: no bar
 
 

@@ -66,14 +66,14 @@ def test_known_answers(prepared):
 
 
 def test_cli_json_and_table(prepared, capsys):
-    assert main(["realism", str(prepared), "--json"]) == 0
+    assert main(["realism", "--data", str(prepared), "--json"]) == 0
     assert json.loads(capsys.readouterr().out)["brake_share"] == 0.5
-    assert main(["realism", str(prepared), "--split", "train"]) == 0
+    assert main(["realism", "--data", str(prepared), "--split", "train"]) == 0
     out = capsys.readouterr().out
-    assert "| brake share (%) | 1.00-6.00 | 0.00 |" in out
+    assert "| brake share | 1.0-6.0 % | 0.0 % |" in out
     assert "train split: 147 samples (0 below 80 km/h), mean speed 108.0 km/h" in out
 
 
 def test_missing_folder_is_a_clear_error(tmp_path, capsys):
-    assert main(["realism", str(tmp_path / "nope")]) == 2
+    assert main(["realism", "--data", str(tmp_path / "nope")]) == 2
     assert "summary.json: not found" in capsys.readouterr().err

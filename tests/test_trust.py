@@ -132,12 +132,12 @@ def test_each_corruption_of_a_prepared_folder_is_one_line_and_exit_2(tiny_prepar
 def test_same_size_damage_is_found_by_verify(tiny_prepared, tmp_path, capsys):
     data = tmp_path / "prep"
     shutil.copytree(tiny_prepared, data)
-    assert main(["verify", str(data)]) == 0
+    assert main(["verify", "--data", str(data)]) == 0
     assert "5 files match summary.json" in capsys.readouterr().out
     raw = bytearray((data / "val.npz").read_bytes())
     raw[-200] ^= 0xFF  # inside the stored arrays; the size stays the same
     (data / "val.npz").write_bytes(bytes(raw))
-    assert main(["verify", str(data)]) == 2
+    assert main(["verify", "--data", str(data)]) == 2
     _one_line_error(capsys, "val.npz: SHA-256 differs from summary.json")
 
 
@@ -187,7 +187,7 @@ def test_prepare_refuses_non_finite_tracks_and_leaves_nothing(tiny_prepared, tmp
     lines[10] = ",".join(cells)
     tracks.write_text("\n".join(lines) + "\n")
     out = tmp_path / "prep"
-    proc = subprocess.run([sys.executable, "-m", "granp.cli", "prepare", "--highd", str(highd), "--out", str(out)],
+    proc = subprocess.run([sys.executable, "-m", "granp.cli", "prepare", "--recordings", str(highd), "--out", str(out)],
                           capture_output=True, text=True)  # fmt: skip
     assert proc.returncode == 2, proc.stderr
     lines = proc.stderr.strip().splitlines()

@@ -90,11 +90,16 @@ def realism(split: PreparedSplit) -> dict:
 def _fmt(v) -> str:
     if v is None:
         return "n/a"
-    if isinstance(v, tuple):
-        return f"{v[0]:.2f}-{v[1]:.2f}"
     if isinstance(v, list):
         return " / ".join(f"{x:.2f}" for x in v)
     return f"{v:.2f}"
+
+
+def _percent(v) -> str:
+    """A share (0.3, or a range (0.01, 0.06)) as a percentage: 30.0 %, 1.0-6.0 %."""
+    if isinstance(v, tuple):
+        return f"{100 * v[0]:.1f}-{100 * v[1]:.1f} %"
+    return f"{100 * v:.1f} %"
 
 
 def format_realism(r: dict) -> str:
@@ -112,17 +117,15 @@ def format_realism(r: dict) -> str:
         for band in BANDS:
             real = REAL_HIGHD[key].get(band)
             lines.append(f"| CV RMSE {name} 1-5 s (m), {BANDS[band]} | {_fmt(real)} | {_fmt(r[key][band])} |")
-    pct = {"share_below_80kmh", "brake_share", "lane_change_share"}
     for key, name in (
         ("rms_acc_ms2", "RMS acceleration over the 3 s histories (m/s^2)"),
         ("rms_speed_change_3s_ms", "RMS speed change over a 3 s history (m/s)"),
-        ("share_below_80kmh", f"share below {SPEED_BAND_KMH:.0f} km/h (%)"),
-        ("brake_share", "brake share (%)"),
-        ("lane_change_share", "lane-change share (%)"),
     ):
-        real, have = REAL_HIGHD[key], r[key]
-        if key in pct:
-            real = tuple(100 * x for x in real) if isinstance(real, tuple) else 100 * real
-            have = 100 * have
-        lines.append(f"| {name} | {_fmt(real)} | {_fmt(have)} |")
+        lines.append(f"| {name} | {_fmt(REAL_HIGHD[key])} | {_fmt(r[key])} |")
+    for key, name in (
+        ("share_below_80kmh", f"share below {SPEED_BAND_KMH:.0f} km/h"),
+        ("brake_share", "brake share"),
+        ("lane_change_share", "lane-change share"),
+    ):
+        lines.append(f"| {name} | {_percent(REAL_HIGHD[key])} | {_percent(r[key])} |")
     return "\n".join(lines)

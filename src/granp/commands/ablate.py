@@ -4,24 +4,41 @@ from __future__ import annotations
 
 import argparse
 
-from granp.commands.args import seed
+from granp.commands.args import (
+    add_ckpt,
+    add_data,
+    add_inference_arguments,
+    add_out,
+    add_seed,
+    add_split,
+    inference_device,
+)
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.description = (
         "Evaluate a GRANP checkpoint on a split as it is and with each of --ablate deterministic, latent "
-        "and context, and write OUT/ablation.json (the four evaluations) and OUT/ablation.md (NLL at 1-5 s and "
-        "what each ablation costs at 5 s)."
+        "and context, always with the model's own spread (--calibrate none). Reads --ckpt FILE and --data DIR; "
+        "writes OUT/ablation.json (the four evaluations) and OUT/ablation.md (NLL at 1-5 s and what each ablation "
+        "costs at 5 s)."
     )
-    p.add_argument("--ckpt", required=True, help="GRANP checkpoint")
-    p.add_argument("--data", required=True, help="prepared dataset folder")
-    p.add_argument("--out", required=True, help="output folder")
-    p.add_argument("--split", default="test", choices=("train", "val", "test"), help="split to evaluate (default test)")
-    p.add_argument("--seed", type=seed, default=0, help="seed of the z samples (default 0)")
+    add_ckpt(p, "checkpoint of a granp model (the model is read from it)")
+    add_data(p)
+    add_out(p, "output folder")
+    add_split(p)
+    add_seed(p, "seed of the z samples")
+    add_inference_arguments(p)
 
 
 def run(args: argparse.Namespace) -> None:
+    from granp.core.devices import using_device
+    from granp.core.errors import GranpError
     from granp.experiments.ablation import run_ablation
+    from granp.training.checkpoints import checkpoint_model
 
-    run_ablation(args.ckpt, args.data, args.out, args.split, args.seed)
+    kind = checkpoint_model(args.ckpt)
+    if kind != "granp":
+        raise GranpError(f"{args.ckpt}: a {kind} checkpoint; granp ablate takes a granp checkpoint")
+    with using_device(inference_device(args)):  # the evaluations run there (the context figures on the CPU)
+        run_ablation(args.ckpt, args.data, args.out, args.split, args.seed)
     print(f"wrote {args.out}/ablation.md and {args.out}/ablation.json")

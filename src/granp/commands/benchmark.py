@@ -4,37 +4,49 @@ from __future__ import annotations
 
 import argparse
 
-from granp.commands.args import add_budget_arguments, add_trainer_arguments, budget_options, seed_list, trainer_options
-from granp.training.config import BENCHMARK_BUDGET
+from granp.commands.args import (
+    add_budget_arguments,
+    add_data,
+    add_out,
+    add_quiet,
+    add_trainer_arguments,
+    budget_options,
+    model_name,
+    model_names,
+    seed_list,
+    trainer_options,
+)
+
+DEFAULT_MODELS = "cv,slstm,cslstm,nlslstm,pip,sgan,granp,granp-paper"
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.description = (
-        "Train each model once per seed with the same budget (optimiser steps, training samples seen, early stopping "
-        "on validation; the config files' epochs do not count), or load DIR/NAME.ckpt from --ckpt-dir; evaluate every "
-        "run on the test split and on its samples that have an ego, with the same metrics and inference timing; write "
-        "OUT/benchmark.json (mean and standard deviation over seeds; schema in docs/benchmark_schema.md), "
-        "OUT/benchmark.md (Table I: RMSE, NLL and 95 % coverage at 1-5 s, one column per model, best in bold, "
-        "inference time per 1000 samples; the ego-subset table; what training used) and OUT/benchmark.png/.svg. "
-        "Finished runs are kept and reused while data, seed, budget and configuration are the same, also in a later "
-        "session; an interrupted benchmark resumes."
+        "Train each model once per seed with its packaged configuration and the same budget (optimiser steps, "
+        "training samples seen, early stopping on validation; the configurations' epochs do not count), or load "
+        "DIR/NAME.ckpt from --ckpt-dir; evaluate every run on the test split and on its samples that have an ego, "
+        "with the same metrics and inference timing and the model's own spread (--calibrate none). Reads --data DIR "
+        "(and --overrides, --ckpt-dir); writes OUT/benchmark.json (mean and standard deviation over seeds; schema in "
+        "docs/benchmark_schema.md), OUT/benchmark.md (Table I: RMSE, NLL and 95 % coverage at 1-5 s, one column "
+        "per model, best in bold, inference time per 1000 samples; the ego-subset table; what training used), "
+        "OUT/benchmark.png/.svg and the runs in OUT/runs/NAME/seedS. Finished runs are kept and reused while data, "
+        "seed, budget and configuration are the same, also in a later session; an interrupted benchmark resumes."
     )
-    p.add_argument("--data", required=True, help="prepared dataset folder")
-    p.add_argument(
-        "--models",
-        default="cv,slstm,cslstm,nlslstm,pip,sgan,granp,granp-paper",
-        help="comma-separated model names (default: Table I, cv and both GRANP variants)",
-    )
-    p.add_argument("--out", required=True, help="output folder")
+    add_data(p)
+    p.add_argument("--models", default=DEFAULT_MODELS, metavar="NAMES",
+                   help=f"comma-separated model names from {', '.join(model_names())} "
+                   f"(default {DEFAULT_MODELS}: Table I, cv and both GRANP variants)")  # fmt: skip
+    add_out(p, "output folder")
     p.add_argument(
         "--seeds", type=seed_list, default=[0], help="comma-separated seeds, one run per model and seed (default 0)"
     )
     p.add_argument("--overrides", default=None, metavar="YAML",
                    help="model name -> options changed for this benchmark (e.g. a pre-training schedule that fits the "
                    "budget); recorded in benchmark.json")  # fmt: skip
-    p.add_argument("--ckpt-dir", default=None, help="load NAME.ckpt from this folder instead of training (one seed)")
-    p.add_argument("--quiet", action="store_true", help="no progress bar")
-    add_budget_arguments(p, BENCHMARK_BUDGET)
+    p.add_argument("--ckpt-dir", default=None, metavar="DIR",
+                   help="load NAME.ckpt from this folder instead of training (one seed)")  # fmt: skip
+    add_quiet(p)
+    add_budget_arguments(p, comparison=True)
     add_trainer_arguments(p)
 
 
@@ -42,7 +54,7 @@ def run(args: argparse.Namespace) -> None:
     from granp.core.progress import say
     from granp.experiments.benchmark.run import run_benchmark
 
-    models = [m.strip() for m in args.models.split(",") if m.strip()]
+    models = [model_name(m.strip()) for m in args.models.split(",") if m.strip()]
     out = run_benchmark(args.data, models, args.out, args.seeds, budget_options(args), args.ckpt_dir,
                         overrides=args.overrides, trainer=trainer_options(args), log=say, progress=not args.quiet)  # fmt: skip
     print(f"wrote {out / 'benchmark.json'}, {out / 'benchmark.md'} and {out / 'benchmark.png'} (.svg)")

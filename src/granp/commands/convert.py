@@ -4,21 +4,24 @@ from __future__ import annotations
 
 import argparse
 
+from granp.commands.args import add_out, add_subcommand
+
+NGSIM_HELP = "NGSIM US-101 / I-80 vehicle trajectories to highD-format recordings"
+NGSIM_DESCRIPTION = (
+    "Convert NGSIM vehicle trajectory files (the original whitespace-separated 18-column files "
+    "without header, or the CSV export with its 25-column header) into highD-format recordings at 10 Hz that "
+    "inspect, prepare and the API read: one recording per input file and period (per Location in the CSV), "
+    "feet to metres, the one-way road as highD's lower carriageway (drivingDirection 2), lanes renumbered "
+    "left to right (NGSIM's lane id kept in ngsimLaneId), markings estimated from the data, motorcycles as "
+    "Car (class kept in ngsimClass). Reads the INPUT files; writes the highD-format recordings and "
+    "conversion.json to --out DIR (the --recordings DIR of inspect and prepare); all recordings appear or none."
+)
+
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    convert = p.add_subparsers(dest="dataset", required=True, metavar="DATASET")
-    q = convert.add_parser(
-        "ngsim",
-        help="NGSIM US-101 / I-80 vehicle trajectories to highD-format recordings",
-        description="Convert NGSIM vehicle trajectory files (the original whitespace-separated 18-column files "
-        "without header, or the CSV export with its 25-column header) into highD-format recordings at 10 Hz that "
-        "inspect, prepare and the API read: one recording per input file and period (per Location in the CSV), "
-        "feet to metres, the one-way road as highD's lower carriageway (drivingDirection 2), lanes renumbered "
-        "left to right (NGSIM's lane id kept in ngsimLaneId), markings estimated from the data, motorcycles as "
-        "Car (class kept in ngsimClass). Writes DIR/conversion.json; all recordings appear or none.",
-    )
+    q = add_subcommand(p, "dataset", "ngsim", NGSIM_HELP, NGSIM_DESCRIPTION)
     q.add_argument("inputs", nargs="+", metavar="INPUT", help="NGSIM trajectory files (.txt or .csv)")
-    q.add_argument("--out", required=True, help="output folder (must not exist or be empty)")
+    add_out(q, "output folder of the recordings (must not exist or be empty)")
     q.add_argument(
         "--smooth",
         action="store_true",

@@ -4,16 +4,19 @@ from __future__ import annotations
 
 import argparse
 
+from granp.commands.args import add_ckpt, add_out
+
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.description = (
         "Write a trained model to one ONNX file: weights, normalisation and (GRANP with paper context) the "
         "checkpoint's encoded context set inside; with scene context the scene's windows are inputs. Inputs, "
-        "outputs, shapes and units: README, 'Export'. The file is checked with onnxruntime against PyTorch "
-        "before it is written (needs the extra granp[export])."
+        "outputs, shapes and units: docs/export.md. The model is traced on the CPU (the file runs anywhere "
+        "onnxruntime does), so this command takes no --accelerator; the file is checked with onnxruntime against "
+        "PyTorch before it is written (needs the extra granp[export]). Reads --ckpt FILE; writes --out FILE."
     )
-    p.add_argument("--ckpt", required=True, help="checkpoint of a trained model (granp, slstm, slstm_ar)")
-    p.add_argument("--out", required=True, help="the ONNX file to write, e.g. model.onnx")
+    add_ckpt(p, "checkpoint of a trained model: any model exports; the checkpoint records which")
+    add_out(p, "the ONNX file to write, e.g. model.onnx", metavar="FILE")
 
 
 def run(args: argparse.Namespace) -> None:

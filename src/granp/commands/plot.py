@@ -4,6 +4,16 @@ from __future__ import annotations
 
 import argparse
 
+from granp.commands.args import (
+    add_ckpt,
+    add_data,
+    add_inference_arguments,
+    add_out,
+    add_split,
+    add_subcommand,
+    inference_device,
+)
+
 # Help texts go through %-formatting (hence %%), descriptions are printed as they are.
 FIGURES = (
     (
@@ -16,15 +26,16 @@ FIGURES = (
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    plots = p.add_subparsers(dest="figure", required=True, metavar="FIGURE")
     for name, text in FIGURES:
-        q = plots.add_parser(
-            name, help=text, description=text.replace("%%", "%") + ". Writes PNG and SVG and prints where."
-        )
-        q.add_argument("--ckpt", required=True, help="checkpoint")
-        q.add_argument("--data", required=True, help="prepared dataset folder")
-        q.add_argument("--split", default="test", choices=("train", "val", "test"), help="split (default test)")
-        q.add_argument("--out", default="figures", help="output folder (default ./figures)")
+        writes = "calibration" if name == "calibration" else f"{name}_CASE_RECORDING-VEHICLE-FRAME"
+        model = "a model with graph attention: granp or granp-paper" if name == "attention" else "any trained model"
+        q = add_subcommand(p, "figure", name, text, f"{text.replace('%%', '%')}. Reads --ckpt FILE ({model}) and "
+                           f"--data DIR; writes OUT/{writes}.png and .svg and prints where.")  # fmt: skip
+        add_ckpt(q)
+        add_data(q)
+        add_split(q, "split")
+        add_out(q, "output folder (default ./figures)", default="figures")
+        add_inference_arguments(q)
         if name != "calibration":
             g = q.add_mutually_exclusive_group()
             g.add_argument("--sample", default=None, help="RECORDING:VEHICLE:FRAME, the ids granp prepare records")
@@ -36,14 +47,16 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> None:
     from pathlib import Path
 
+    from granp.core.devices import OnDevice
     from granp.data.prepared import PreparedData
     from granp.plots.cases import select_sample
     from granp.training.checkpoints import load_checkpoint
 
-    ckpt = Path(args.ckpt)
-    model = load_checkpoint(ckpt, needs_graph_attention=args.figure == "attention").model
+    ckpt, device = Path(args.ckpt), inference_device(args)
+    net = load_checkpoint(ckpt, needs_graph_attention=args.figure == "attention", device=device).model
+    model = net if device.type == "cpu" else OnDevice(net, device)  # the figures take CPU batches and results
     split = model.prediction_set(PreparedData(args.data).split(args.split))  # scene context: batches carry it
-    title = f"{model.__class__.__name__} ({ckpt.name})"
+    title = f"{net.__class__.__name__} ({ckpt.name})"
     out = Path(args.out)
     if args.figure == "calibration":
         from granp.plots.calibration import calibration_data, calibration_figure

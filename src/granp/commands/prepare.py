@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from granp.commands.args import positive_int
+from granp.commands.args import Deprecated, add_out, add_quiet, add_recordings, deprecated, positive_int, required
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -12,17 +12,34 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "Resample every recording to 5 Hz and write samples of a 3 s history (16 points) and a 5 s "
         "future (25 points), with the neighbours in the 200 ft x 35 ft grid, manoeuvre labels and ids; split per "
         "recording by vehicle id 70/10/20; z-score statistics from the training split. Recordings already prepared "
-        "with the same inputs and options are reused, so an interrupted run resumes."
+        "with the same inputs and options are reused, so an interrupted run resumes. Reads the highD-format "
+        "recordings in --recordings DIR; writes OUT (frames.npz, train/val/test.npz, stats.json, summary.json with "
+        "sizes and SHA-256, parts/), the --data folder of the other commands."
     )
-    p.add_argument("--highd", required=True, help="folder of highD-format recordings")
-    p.add_argument("--out", required=True, help="output folder of the prepared dataset")
-    p.add_argument("--recordings", default=None, help="recordings to use, e.g. 1,2,5-9 (default: all)")
+    add_recordings(p, old_spelling=True)
+    p.add_argument("--highd", dest="highd", metavar="DIR", action=Deprecated, use="--recordings")
+    add_out(p, "output folder of the prepared dataset")
+    p.add_argument("--ids", default=None, metavar="LIST", help="recordings to use, e.g. 1,2,5-9 (default: all)")
     p.add_argument("--stride", type=positive_int, default=1, help="keep every K-th 5 Hz sample time (default 1)")
     p.add_argument("--workers", type=positive_int, default=1, help="recordings prepared in parallel (default 1)")
     p.add_argument(
         "--skip-bad", action="store_true", help="skip recordings that fail validation (listed in summary.json)"
     )
-    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    add_quiet(p)
+
+
+def _folder_and_ids(args: argparse.Namespace, prog: str) -> tuple[str, str | None]:
+    """The recordings folder and the id selection; with the old --highd DIR, --recordings is the old selection."""
+    if args.highd is None:
+        return required(args, "recordings", "--recordings"), args.ids
+    if args.recordings is None:
+        return args.highd, args.ids
+    if args.ids is not None:
+        from granp.core.errors import GranpError
+
+        raise GranpError("--highd DIR --recordings LIST is the old spelling of --recordings DIR --ids LIST: give one")
+    deprecated(prog, "--recordings LIST (with --highd)", "--ids LIST")
+    return args.highd, args.recordings
 
 
 def run(args: argparse.Namespace) -> None:
@@ -30,9 +47,10 @@ def run(args: argparse.Namespace) -> None:
     from granp.core.protocol import Protocol
     from granp.data.preparation import parse_recording_list, prepare
 
-    ids = parse_recording_list(args.recordings) if args.recordings else None
+    folder, selection = _folder_and_ids(args, "granp prepare")
+    ids = parse_recording_list(selection) if selection else None
     summary = prepare(
-        args.highd,
+        folder,
         args.out,
         ids,
         Protocol(stride=args.stride),

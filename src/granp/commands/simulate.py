@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from granp.commands.args import positive_float, positive_int, seed
+from granp.commands.args import Deprecated, add_out, add_quiet, add_seed, positive_float, positive_int
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -16,14 +16,15 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "from downstream that drivers in the window brake for and recover from) "
         "or congested (a standing queue with waves upstream of roadworks, a section with a lower limit right after the "
         "window, whose capacity the demand exceeds). Recordings of one call differ in "
-        "demand unless --flow fixes it. Recordings already finished in --out are kept on a rerun."
+        "demand unless --flow fixes it. Recordings already finished in --out are kept on a rerun. Reads nothing; "
+        "writes OUT/NN_*.csv and NN_highway.png, a highD-format recordings folder for inspect and prepare "
+        "(--recordings OUT)."
     )
-    p.add_argument("--out", required=True, help="output folder")
-    p.add_argument("--recordings", type=positive_int, default=1, help="number of recordings (default 1)")
+    add_out(p, "output folder of the recordings")
+    p.add_argument("--count", type=positive_int, default=1, help="number of recordings (default 1)")
+    p.add_argument("--recordings", dest="count", type=positive_int, action=Deprecated, use="--count")
     p.add_argument("--minutes", type=positive_float, default=15.0, help="recorded minutes per recording (default 15)")
-    p.add_argument(
-        "--seed", type=seed, default=0, help="random seed; the same seed gives byte-identical files (default 0)"
-    )
+    add_seed(p, "random seed; the same seed gives byte-identical files")
     p.add_argument(
         "--lanes-per-direction", type=int, choices=(2, 3), default=3, help="lanes per carriageway (default 3)"
     )
@@ -37,14 +38,14 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="base demand in vehicles per hour per direction, overriding the profile's (default: spread over the profile's range)",
     )
     p.add_argument("--workers", type=positive_int, default=None, help="parallel simulations (default: number of cores)")
-    p.add_argument("--quiet", action="store_true", help="no progress bars")
+    add_quiet(p, "no progress bars")
 
 
 def run(args: argparse.Namespace) -> None:
     from granp.sim.recordings import DatasetConfig, simulate_dataset
 
     cfg = DatasetConfig(
-        recordings=args.recordings,
+        recordings=args.count,
         minutes=args.minutes,
         seed=args.seed,
         lanes_per_direction=args.lanes_per_direction,

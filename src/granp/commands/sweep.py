@@ -4,8 +4,16 @@ from __future__ import annotations
 
 import argparse
 
-from granp.commands.args import add_budget_arguments, add_trainer_arguments, budget_options, seed, trainer_options
-from granp.training.config import BENCHMARK_BUDGET
+from granp.commands.args import (
+    add_budget_arguments,
+    add_data,
+    add_out,
+    add_quiet,
+    add_seed,
+    add_trainer_arguments,
+    budget_options,
+    trainer_options,
+)
 
 
 def _int_list(text: str) -> list[int]:
@@ -20,17 +28,19 @@ def _int_list(text: str) -> list[int]:
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.description = (
-        "Train every combination with the same budget (optimiser steps, training samples seen, early stopping) and seed, evaluate each on the test split, "
-        "write OUT/sweep.json and Fig. 4 (RMSE and NLL against heads and against hidden size, one line per horizon). "
+        "Train GRANP (its defaults, as granp train --model granp) for every hidden size x heads with the same budget "
+        "(optimiser steps, training samples seen, early stopping) and seed, and evaluate each on the test split with "
+        "the model's own spread (--calibrate none). Reads --data DIR; writes OUT/sweep.json, the runs in OUT/runs/ and "
+        "Fig. 4, OUT/sweep.png and .svg (RMSE and NLL against heads and against hidden size, one line per horizon). "
         "Finished runs are kept on a rerun; an interrupted one resumes."
     )
-    p.add_argument("--data", required=True, help="prepared dataset folder")
+    add_data(p)
     p.add_argument("--hidden", type=_int_list, default=[16, 32, 64, 128], help="hidden sizes (default 16,32,64,128)")
     p.add_argument("--heads", type=_int_list, default=[2, 4, 8], help="attention heads (default 2,4,8)")
-    p.add_argument("--out", required=True, help="output folder")
-    p.add_argument("--seed", type=seed, default=0, help="random seed (default 0)")
-    p.add_argument("--quiet", action="store_true", help="no progress bar")
-    add_budget_arguments(p, BENCHMARK_BUDGET)
+    add_out(p, "output folder")
+    add_seed(p)
+    add_quiet(p)
+    add_budget_arguments(p, comparison=True)
     add_trainer_arguments(p)
 
 

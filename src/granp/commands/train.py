@@ -6,27 +6,37 @@ import argparse
 
 from granp.commands.args import (
     add_budget_arguments,
+    add_data,
+    add_out,
+    add_quiet,
+    add_seed,
     add_trainer_arguments,
     budget_options,
+    model_name,
+    model_names,
     positive_float,
     positive_int,
-    seed,
-    trainer_options,  # fmt: skip
+    trainer_options,
 )
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.description = (
-        "Train a model with PyTorch Lightning: GRANP by default (Adam, learning rate 5e-4, hidden 64), or "
-        "the baseline a config's `model:` names (the paper's settings are in granp/configs/NAME.yaml). Writes "
-        "RUN_DIR/config.yaml (the resolved configuration), RUN_DIR/checkpoints/best.ckpt (lowest validation NLL) and "
-        "last.ckpt, and CSV logs of loss, NLL, KL and validation metrics in RUN_DIR/logs. Options in --config "
-        "(YAML) are overridden by the ones given here."
+        "Train a model with PyTorch Lightning: --model NAME (default granp) with its packaged configuration "
+        "(granp/configs/NAME.yaml, the paper's settings; `granp models` lists them), or --config FILE, your own. "
+        "Options given here override the configuration's. Reads --data DIR; writes RUN/config.yaml (the resolved "
+        "configuration), RUN/run.json, RUN/checkpoints/best.ckpt (lowest validation NLL) and last.ckpt (the resume "
+        "point), and the training curves in RUN/logs."
     )
-    p.add_argument("--data", required=True, help="prepared dataset folder (from granp prepare)")
-    p.add_argument("--out", required=True, help="run folder")
-    p.add_argument("--config", default=None, help="YAML file: training options and the model's `options:` (see README)")
-    p.add_argument("--max-epochs", type=positive_int, default=None, help="epochs (default 100)")
+    add_data(p)
+    add_out(p, "run folder: config.yaml, run.json, checkpoints/, logs/", metavar="RUN")
+    p.add_argument("--model", type=model_name, choices=model_names(), default=None, metavar="NAME",
+                   help="the model to train, one of %(choices)s (default granp, or the model --config or --init names); "
+                   "its packaged configuration is used")  # fmt: skip
+    p.add_argument("--config", default=None, metavar="FILE",
+                   help="your own YAML file instead of the packaged one: training options at the top level, the "
+                   "model's under `options:` (docs/training.md)")  # fmt: skip
+    p.add_argument("--max-epochs", type=positive_int, default=None, help="epochs (default: the config's, else 100)")
     p.add_argument("--max-minutes", type=positive_float, default=None, help="stop after this much training time")
     p.add_argument(
         "--checkpoint-every",
@@ -34,7 +44,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         default=None,
         help="save the resume point checkpoints/last.ckpt every N steps (default 200), besides every epoch's end",
     )
-    p.add_argument("--seed", type=seed, default=None, help="random seed (default 0)")
+    add_seed(p, default=None)
     p.add_argument("--resume", action="store_true", help="continue the run in --out from its last checkpoint")
     p.add_argument(
         "--init",
@@ -44,17 +54,37 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "the model's training-split fits (GRANP: residual scale, context set) are redone on --data, the optimiser "
         "starts fresh",
     )
-    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    add_quiet(p)
     add_budget_arguments(p)
-    add_trainer_arguments(p)
+    add_trainer_arguments(p, from_config=True)
+
+
+def config_of(args: argparse.Namespace):
+    """The run's TrainConfig: --config FILE, else the packaged configuration of --model (default: --init's
+    model, else granp), else TrainConfig's defaults for that model; the command line's options over it."""
+    from granp.core.errors import GranpError
+    from granp.models.registry import canonical_name
+    from granp.training.config import TrainConfig, packaged_config
+
+    name = args.model
+    if name is None and args.init and args.config is None:
+        from granp.training.checkpoints import checkpoint_model
+
+        name = checkpoint_model(args.init)  # fine-tuning goes on with the checkpoint's model
+    name = name or "granp"
+    path = args.config if args.config is not None else packaged_config(name)
+    cfg = TrainConfig.load(path, model=None if path else name, max_epochs=args.max_epochs,
+                           max_minutes=args.max_minutes, seed=args.seed, checkpoint_every_n_steps=args.checkpoint_every,
+                           **budget_options(args), **trainer_options(args))  # fmt: skip
+    if args.model is not None and canonical_name(cfg.model) != args.model:
+        raise GranpError(f"--model {args.model}: {path} configures model '{cfg.model}'; give one of the two")
+    return cfg
 
 
 def run(args: argparse.Namespace) -> None:
-    from granp.training.config import TrainConfig
     from granp.training.train import train
 
-    cfg = TrainConfig.load(args.config, max_epochs=args.max_epochs, max_minutes=args.max_minutes, seed=args.seed,
-                           checkpoint_every_n_steps=args.checkpoint_every, **budget_options(args), **trainer_options(args))  # fmt: skip
+    cfg = config_of(args)
     if args.init:
         from granp.training.finetune import init_config
 
