@@ -20,12 +20,12 @@ $(STAMP): pyproject.toml constraints.txt
 
 # Simulate, prepare, train for a bounded time, evaluate GRANP and constant velocity, report.
 demo: install
-	$(GRANP) simulate --out $(DEMO)/highd --recordings 4 --minutes 8 --seed 0 --profile mixed
-	$(GRANP) inspect $(DEMO)/highd
-	$(GRANP) prepare --highd $(DEMO)/highd --out $(DEMO)/prepared --workers 2
+	$(GRANP) simulate --out $(DEMO)/highd --count 4 --minutes 8 --seed 0 --profile mixed
+	$(GRANP) inspect --recordings $(DEMO)/highd
+	$(GRANP) prepare --recordings $(DEMO)/highd --out $(DEMO)/prepared --workers 2
 	test -f $(DEMO)/checkpoints/best.ckpt || $(GRANP) train --data $(DEMO)/prepared --out $(DEMO) --max-minutes $(DEMO_MINUTES) --seed 0
 	$(GRANP) evaluate --model cv --data $(DEMO)/prepared --json $(DEMO)/eval_cv.json
-	$(GRANP) evaluate --model granp --ckpt $(DEMO)/checkpoints/best.ckpt --data $(DEMO)/prepared --json $(DEMO)/eval_granp.json
+	$(GRANP) evaluate --ckpt $(DEMO)/checkpoints/best.ckpt --data $(DEMO)/prepared --json $(DEMO)/eval_granp.json
 	$(GRANP) report --run $(DEMO)
 
 test: install
