@@ -140,6 +140,7 @@ def test_models_lists_every_registered_model_with_the_registrys_flags(capsys):
     for line, r in zip(text[1:], rows):
         assert line.split()[:4] == [r["name"], r["config"], "yes" if r["needs_training"] else "no",
                                     "yes" if r["has_likelihood"] else "no"]  # fmt: skip
+        assert line.endswith(r["description"])
 
 
 def test_model_names_are_hyphenated_and_the_old_one_resolves_with_one_line(capsys, monkeypatch):

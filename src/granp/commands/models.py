@@ -32,13 +32,11 @@ def rows() -> list[dict]:
 
 
 def format_rows(models: list[dict]) -> str:
-    head = ("name", "config", "training", "likelihood", "")
-    table = [(m["name"], m["config"], "yes" if m["needs_training"] else "no", "yes" if m["has_likelihood"] else "no",
-              m["description"]) for m in models]  # fmt: skip
-    widths = [max(len(r[i]) for r in [head, *table]) for i in range(4)]
-    return "\n".join(
-        "  ".join(c.ljust(w) for c, w in zip(r[:4], widths)) + "  " + r[4] for r in [head, *table]
-    ).rstrip()
+    head = ("name", "packaged config", "needs training", "has likelihood", "description")
+    table = [head] + [(m["name"], m["config"], "yes" if m["needs_training"] else "no",
+                       "yes" if m["has_likelihood"] else "no", m["description"]) for m in models]  # fmt: skip
+    widths = [max(len(row[i]) for row in table) for i in range(len(head) - 1)]
+    return "\n".join("  ".join([*(c.ljust(w) for c, w in zip(row, widths)), row[-1]]) for row in table)
 
 
 def run(args: argparse.Namespace) -> None:
