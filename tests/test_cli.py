@@ -174,7 +174,7 @@ def test_an_old_slstm_ar_checkpoint_loads_and_is_called_slstm_ar_no_more(tiny_pr
     assert type(load_checkpoint(old, "slstm-ar").model).__name__ == "SLSTMAR"
     _one_line_error(capsys, "granp: model name 'slstm_ar' is deprecated, use 'slstm-ar'")  # once per process
     assert main(["ablate", "--ckpt", str(old), "--data", str(tiny_prepared), "--out", str(tmp_path / "abl")]) == 2
-    _one_line_error(capsys, "a slstm-ar checkpoint; granp ablate takes a granp checkpoint")
+    _one_line_error(capsys, "a slstm-ar checkpoint has no parts to ablate")
     assert not (tmp_path / "abl").exists()
 
 

@@ -1,5 +1,6 @@
 import csv
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -238,6 +239,19 @@ def test_report_has_table_and_figure(run, tmp_path):
     assert f"{cv['rmse_m'][0]:.2f}" in text
     # evaluate's default calibrates both Gaussian models online, and the report says so
     assert "Spread calibration: cv: online (granp.evaluation.online_calibration), granp: online" in text
+    assert "## Evaluation (spreads: cv: online" in text  # the heading says which spread the table shows
+    # A folder of evaluations alone (your own data, the shipped checkpoint): the figures come from the
+    # checkpoint and data the trained model's evaluation records.
+    alone = tmp_path / "evaluations"
+    alone.mkdir()
+    for name in ("eval_cv.json", "eval_granp.json"):
+        shutil.copy(copy / name, alone / name)
+    assert main(["report", "--run", str(alone)]) == 0
+    text = (alone / "report.md").read_text()
+    assert f"checkpoint: `{ckpt.resolve()}`" in text and f"Data: `{Path(run['data']).resolve()}`" in text
+    assert (alone / "figures" / "cases.png").exists() and (alone / "report.html").exists()
+    (alone / "eval_granp.json").unlink()
+    assert main(["report", "--run", str(alone)]) == 2  # constant velocity records no checkpoint to draw with
 
 
 def test_case_picking(tiny_prepared):

@@ -32,13 +32,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> None:
     from granp.core.devices import using_device
-    from granp.core.errors import GranpError
-    from granp.experiments.ablation import run_ablation
-    from granp.training.checkpoints import checkpoint_model
+    from granp.experiments.ablation import ablatable_model, run_ablation
 
-    kind = checkpoint_model(args.ckpt)
-    if kind != "granp":
-        raise GranpError(f"{args.ckpt}: a {kind} checkpoint; granp ablate takes a granp checkpoint")
+    ablatable_model(args.ckpt)  # a model without parts to knock out is refused before anything runs
     with using_device(inference_device(args)):  # the evaluations run there (the context figures on the CPU)
         run_ablation(args.ckpt, args.data, args.out, args.split, args.seed)
     print(f"wrote {args.out}/ablation.md and {args.out}/ablation.json")

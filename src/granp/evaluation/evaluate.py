@@ -61,7 +61,7 @@ def evaluate(model: str, data: str | Path, split: str = "test", ckpt: str | Path
         module = load_checkpoint(ckpt, model, device=where)
         check_protocol(prepared.protocol, Protocol(**module.hparams.protocol), Path(data) / "summary.json")
         net = module.model
-        extra["checkpoint"] = str(ckpt)
+        extra["checkpoint"] = str(Path(ckpt).resolve())
     extra["device"] = str(where)
     if net.note is not None:
         extra["note"] = net.note
@@ -126,6 +126,7 @@ def evaluate(model: str, data: str | Path, split: str = "test", ckpt: str | Path
         result["subset"] = "samples with an ego (granp.data.ego)"
     result["inference_ms_per_1000"] = round(1000 * elapsed / len(ds) * 1000, 2)
     result["data_sha256"], result["seed"] = prepared.sha256, seed  # what a reuse of this result is checked against
+    result["data"] = str(Path(data).resolve())  # granp report draws its figures from it
     return result
 
 

@@ -15,6 +15,7 @@ import numpy as np
 import torch
 
 from granp.core.atomic import atomic_path
+from granp.core.errors import GranpError
 from granp.data.prepared import PreparedData
 from granp.evaluation.evaluate import evaluate
 from granp.metrics.trajectory import HORIZONS_S, MANEUVERS, TrajectoryMetrics
@@ -23,15 +24,27 @@ from granp.models.granp_options import ABLATIONS
 from granp.training.checkpoints import load_checkpoint
 
 
+def ablatable_model(ckpt: str | Path) -> str:
+    """The checkpoint's model name, once it is a model with parts to knock out (GRANP, granp-paper)."""
+    from granp.models.registry import model_class
+    from granp.training.checkpoints import checkpoint_model
+
+    name = checkpoint_model(ckpt)
+    if not model_class(name).ablations:
+        raise GranpError(f"{ckpt}: a {name} checkpoint has no parts to ablate (GRANP's r*, z and context)")
+    return name
+
+
 def run_ablation(
     ckpt: str | Path, data: str | Path, out: str | Path, split: str = "test", seed: int = 0, log=print
 ) -> dict:
     out = Path(out)
+    name = ablatable_model(ckpt)
     rows, nll_5s = [], []
     rate_hz = PreparedData(data).protocol.rate_hz
     for kind in (None, *ABLATIONS):
         metrics = TrajectoryMetrics(rate_hz)
-        r = evaluate("granp", data, split, ckpt, seed=seed, ablate=kind, calibrate="none", metrics=metrics)
+        r = evaluate(name, data, split, ckpt, seed=seed, ablate=kind, calibrate="none", metrics=metrics)
         log(f"{kind or 'none'}: NLL at 5 s {r['nll_nats_m'][-1]:.3f} nats, RMSE at 5 s {r['rmse_m'][-1]:.3f} m")
         nll_5s.append(metrics.arrays()["nll"][:, -1])  # the same samples in the same order in every row
         if kind is not None:
@@ -105,7 +118,7 @@ def context_adaptation(ckpt: str | Path, data: str | Path, split: str = "test", 
     from granp.data.context import SceneContext
     from granp.data.scenes import SceneBatches
 
-    model = load_checkpoint(ckpt, "granp").model
+    model = load_checkpoint(ckpt, ablatable_model(ckpt)).model
     ds = PreparedData(data).split(split)
     # The scene's windows measure how traffic behaved around each target, whatever the model's own context.
     scenes = SceneContext(model.options, ds.proto)

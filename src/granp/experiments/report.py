@@ -78,15 +78,16 @@ def _read_json(path: Path, made_by: str | None = None) -> dict:
 
 def write_report(run: str | Path, benchmark: str | Path | None = None, sweep: str | Path | None = None) -> list[Path]:
     run = Path(run)
-    info_path = run / RUN_INFO
-    if not info_path.exists():
-        raise GranpError(f"{info_path}: not found; is {run} a folder made by `granp train`?")
-    info = _read_json(info_path)
+    if not run.is_dir():
+        raise GranpError(
+            f"{run}: no such folder (a run of `granp train`, or a folder of `granp evaluate --json` files)"
+        )
     evals = sorted(run.glob("eval_*.json"))
     if not evals:
         raise GranpError(f"{run}: no eval_*.json; run `granp evaluate ... --json {run}/eval_MODEL.json` first")
     results = [_read_json(p) for p in evals]
     results.sort(key=lambda r: (r["model"] != "cv", r["model"]))
+    data, ckpt = _data_and_checkpoint(run, results)
     if benchmark is not None:
         bench = read_benchmark(benchmark)
     else:
@@ -100,15 +101,15 @@ def write_report(run: str | Path, benchmark: str | Path | None = None, sweep: st
     from granp.plots.uncertainty import uncertainty_figure
     from granp.training.checkpoints import load_checkpoint
 
-    ckpt = run / "checkpoints" / "best.ckpt"
     model = load_checkpoint(ckpt).model
-    split = model.prediction_set(PreparedData(info["data"]).split("test"))  # scene context: batches carry it
+    split = model.prediction_set(PreparedData(data).split("test"))  # scene context: batches carry it
     figs = run / "figures"
     name = f"{model.__class__.__name__} ({ckpt.name})"
     title = f"granp report: {run.name}"
     blocks: list = [
         ("h1", title),
-        ("p", f"Data: `{info['data']}`; checkpoint: `{ckpt}`; test split, {results[0]['n_samples']} samples."),
+        ("p", f"Data: `{data}`; checkpoint: `{ckpt}`; test split, {results[0]['n_samples']} samples."),
+        ("h2", f"Evaluation (spreads: {_calibrations(results)})"),
         (
             "p",
             "GRANP's figures use the decoder's Gaussian with z at the mean of q(z | C), C its context set (the "
@@ -169,6 +170,19 @@ def write_report(run: str | Path, benchmark: str | Path | None = None, sweep: st
     with atomic_path(page) as tmp:
         tmp.write_text(render_html(blocks, title))
     return [md, page]
+
+
+def _data_and_checkpoint(run: Path, results: list[dict]) -> tuple[str, Path]:
+    """The prepared data and the checkpoint the figures are drawn from: a training run's (run.json and
+    checkpoints/best.ckpt), else those the first evaluation of a trained model records."""
+    info_path = run / RUN_INFO
+    if info_path.exists():
+        return _read_json(info_path)["data"], run / "checkpoints" / "best.ckpt"
+    for r in results:
+        if r.get("checkpoint") and r.get("data"):
+            return r["data"], Path(r["checkpoint"])
+    raise GranpError(f"{run}: neither a run of `granp train` (no {RUN_INFO}) nor an eval_*.json of a trained model "
+                     "that records its checkpoint and data (evaluate one with `granp evaluate --ckpt ... --json`)")  # fmt: skip
 
 
 def _calibrations(results: list[dict]) -> str:

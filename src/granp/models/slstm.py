@@ -1,6 +1,6 @@
 """S-LSTM as Table I compares it: the LSTM encoder-decoder with fully connected social pooling
 (Alahi et al.'s social pooling in the encoder-decoder of Deo & Trivedi, CVPR Workshops 2018,
-their "S-LSTM" baseline; Alahi's own autoregressive model is `slstm_ar`).
+their "S-LSTM" baseline; Alahi's own autoregressive model is `slstm-ar`).
 
 CS-LSTM's pipeline (granp.models.cslstm) with two changes, which are what the CS-LSTM paper
 varies: the 13 x 3 x 64 social tensor of neighbour encodings is flattened and pooled by one

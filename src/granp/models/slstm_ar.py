@@ -1,4 +1,4 @@
-"""`slstm_ar`: Social LSTM as Alahi, Goel, Ramanathan, Robicquet, Fei-Fei & Savarese (CVPR 2016)
+"""`slstm-ar`: Social LSTM as Alahi, Goel, Ramanathan, Robicquet, Fei-Fei & Savarese (CVPR 2016)
 built it, autoregressive. Table I's S-LSTM (`slstm`) is the encoder-decoder with fully
 connected social pooling that CS-LSTM compares with (granp.models.slstm).
 
@@ -9,7 +9,7 @@ of the neighbours' hidden states from the previous step in the cells of a grid a
 the vehicle's current position; the same LSTM carries on over the future, one bivariate
 Gaussian of the position per step from its hidden state, fed its own prediction as the
 next input; Gaussian NLL loss. Paper: learning rate 3e-3 (RMSprop; the harness uses
-Adam), embeddings 64, hidden 128 (granp/configs/slstm_ar.yaml).
+Adam), embeddings 64, hidden 128 (granp/configs/slstm-ar.yaml).
 
 Our choices:
 - pooling grid: CS-LSTM's 13 x 3 lane grid (15 ft cells over +-90 ft, lanes from the

@@ -28,7 +28,7 @@ from pathlib import Path
 from granp.core.errors import GranpError
 from granp.core.protocol import Protocol
 from granp.data.prepared import check_protocol
-from granp.models.registry import saved_options
+from granp.models.registry import canonical_name, saved_options
 from granp.training.checkpoints import read_checkpoint
 from granp.training.config import TrainConfig
 
@@ -38,7 +38,7 @@ RUN_OPTIONS = ("kl_weight", "prior_nll_weight")
 def init_config(cfg: TrainConfig, ckpt_path: str | Path) -> TrainConfig:
     """`cfg` with the checkpoint's model and options, and the checkpoint recorded as `init`."""
     hp = read_checkpoint(ckpt_path)["hyper_parameters"]["config"]
-    if cfg.model != hp["model"]:
+    if canonical_name(cfg.model) != canonical_name(hp["model"]):
         raise GranpError(f"{ckpt_path}: a {hp['model']} checkpoint; --init cannot start a {cfg.model} model from it")
     saved = saved_options(cfg.model, hp["options"])  # as when the checkpoint is loaded
     default = TrainConfig(model=cfg.model).options
