@@ -215,3 +215,32 @@ def one_thread():
     torch.set_num_threads(1)
     yield
     torch.set_num_threads(n)
+
+
+def one_line_error(capsys, *parts) -> str:
+    """The one line a command printed to stderr, once it holds every one of `parts`."""
+    err = capsys.readouterr().err
+    lines = err.strip().splitlines()
+    assert len(lines) == 1, err
+    for part in parts:
+        assert part in lines[0], lines[0]
+    return lines[0]
+
+
+def elbo_steps(model, ctx: dict, tgt: dict, steps: int, lr: float = 3e-3) -> list[float]:
+    """The ELBO loss of `steps` Adam steps of a GRANP `model` on one context and target batch."""
+    import torch
+
+    from granp.losses.elbo import elbo_loss
+
+    opt = torch.optim.Adam(model.parameters(), lr=lr)
+    losses = []
+    for _ in range(steps):
+        pred, post, prior, _ = model.training_forward(ctx, tgt)
+        out = elbo_loss(pred, tgt["fut"], post, prior)
+        opt.zero_grad()
+        out["loss"].backward()
+        opt.step()
+        losses.append(out["loss"].item())
+        assert out["kl"].item() >= 0
+    return losses

@@ -15,7 +15,7 @@ import pytest
 import torch
 import yaml
 
-from conftest import TINY_MODEL_OPTIONS
+from conftest import TINY_MODEL_OPTIONS, one_line_error
 from granp.cli import COMMANDS, build_parser, main
 from granp.core.errors import GranpError
 from granp.models import registry
@@ -31,14 +31,6 @@ def _leaf_parsers(parser, path=()):
     for action in subs:
         for name, sub in action.choices.items():
             yield from _leaf_parsers(sub, (*path, name))
-
-
-def _one_line_error(capsys, *parts) -> str:
-    lines = capsys.readouterr().err.strip().splitlines()
-    assert len(lines) == 1, lines
-    for part in parts:
-        assert part in lines[0], lines[0]
-    return lines[0]
 
 
 def _deprecation(capsys, line: str) -> str:
@@ -149,7 +141,7 @@ def test_model_names_are_hyphenated_and_the_old_one_resolves_with_one_line(capsy
     monkeypatch.setattr(registry, "_warned", set())
     assert registry.model_class("slstm_ar") is registry.model_class("slstm-ar")
     assert registry.model_class("slstm_ar") is registry.model_class("slstm-ar")
-    _one_line_error(capsys, "granp: model name 'slstm_ar' is deprecated, use 'slstm-ar'")
+    one_line_error(capsys, "granp: model name 'slstm_ar' is deprecated, use 'slstm-ar'")
     with pytest.raises(GranpError, match="unknown model 'nope'"):
         registry.model_class("nope")
 
@@ -172,9 +164,9 @@ def test_an_old_slstm_ar_checkpoint_loads_and_is_called_slstm_ar_no_more(tiny_pr
     monkeypatch.setattr(registry, "_warned", set())
     assert checkpoint_model(old) == "slstm-ar"
     assert type(load_checkpoint(old, "slstm-ar").model).__name__ == "SLSTMAR"
-    _one_line_error(capsys, "granp: model name 'slstm_ar' is deprecated, use 'slstm-ar'")  # once per process
+    one_line_error(capsys, "granp: model name 'slstm_ar' is deprecated, use 'slstm-ar'")  # once per process
     assert main(["ablate", "--ckpt", str(old), "--data", str(tiny_prepared), "--out", str(tmp_path / "abl")]) == 2
-    _one_line_error(capsys, "a slstm-ar checkpoint has no parts to ablate")
+    one_line_error(capsys, "a slstm-ar checkpoint has no parts to ablate")
     assert not (tmp_path / "abl").exists()
 
 
@@ -197,13 +189,13 @@ def test_train_model_against_a_config_of_another_model_is_one_line(tiny_run, tmp
     out = tmp_path / "run"
     argv = ["train", "--data", str(tiny_run["data"]), "--out", str(out), "--config", str(tiny_run["cfg"]), "--quiet"]
     assert main([*argv, "--model", "cslstm", "--max-steps", "1"]) == 2
-    _one_line_error(capsys, "--model cslstm:", "configures model 'granp'")
+    one_line_error(capsys, "--model cslstm:", "configures model 'granp'")
     assert main(["train", "--data", str(tiny_run["data"]), "--out", str(out), "--model", "cv"]) == 2
-    _one_line_error(capsys, "'cv' is not trained")
+    one_line_error(capsys, "'cv' is not trained")
     assert not out.exists()
     with pytest.raises(SystemExit):
         main(["train", "--data", str(tiny_run["data"]), "--out", str(out), "--model", "nope"])
-    _one_line_error(capsys, "argument --model: invalid choice: 'nope'")
+    one_line_error(capsys, "argument --model: invalid choice: 'nope'")
 
 
 # -- evaluate reads the model from --ckpt -----------------------------------------------------------
@@ -228,9 +220,9 @@ def test_evaluate_refuses_a_model_that_is_not_the_checkpoints(tiny_run, capsys):
     ckpt, data = tiny_run["out"] / "checkpoints" / "best.ckpt", str(tiny_run["data"])
     for model in ("slstm", "cv"):
         assert main(["evaluate", "--ckpt", str(ckpt), "--model", model, "--data", data]) == 2
-        _one_line_error(capsys, f"{ckpt}: a granp checkpoint, not {model} (--model: leave it out")
+        one_line_error(capsys, f"{ckpt}: a granp checkpoint, not {model} (--model: leave it out")
     assert main(["evaluate", "--data", data]) == 2
-    _one_line_error(capsys, "give --ckpt FILE (a trained model) or --model cv")
+    one_line_error(capsys, "give --ckpt FILE (a trained model) or --model cv")
 
 
 def test_inference_device_options(tiny_run, capsys):
@@ -261,10 +253,10 @@ def test_inference_device_options(tiny_run, capsys):
 def test_old_spellings_parse_to_the_new_ones_with_one_line(capsys):
     args = build_parser().parse_args(["simulate", "--out", "x", "--recordings", "3"])
     assert args.count == 3
-    _one_line_error(capsys, "granp simulate: --recordings is deprecated, use --count")
+    one_line_error(capsys, "granp simulate: --recordings is deprecated, use --count")
     args = build_parser().parse_args(["evaluate", "--model", "cv", "--data", "d", "--device", "cpu"])
     assert args.device == "cpu"
-    _one_line_error(capsys, "granp evaluate: --device is deprecated, use --accelerator and --devices")
+    one_line_error(capsys, "granp evaluate: --device is deprecated, use --accelerator and --devices")
     assert build_parser().parse_args(["simulate", "--out", "x", "--count", "2"]).count == 2
     assert capsys.readouterr().err == ""
 
@@ -288,7 +280,7 @@ def test_old_positional_folders_and_prepare_highd_still_work(tiny_prepared, tmp_
                                          "granp prepare: --recordings LIST (with --highd) is deprecated, use --ids LIST"]  # fmt: skip
     assert [r["recording"] for r in json.loads((out / "summary.json").read_text())["inputs"]] == [1]
     assert main(["inspect"]) == 2
-    _one_line_error(capsys, "granp inspect: error: the following arguments are required: --recordings")
+    one_line_error(capsys, "granp inspect: error: the following arguments are required: --recordings")
 
 
 def test_evaluate_device_still_works(tiny_prepared, capsys):
@@ -325,7 +317,7 @@ def test_checkpoint_strip(tiny_run, tmp_path, capsys):
     assert small.stat().st_size < ckpt.stat().st_size
     assert type(load_checkpoint(small).model).__name__ == "GRANP"
     assert main(["checkpoint", "strip", str(tiny_run["data"] / "summary.json"), "--out", str(tmp_path / "x.ckpt")]) == 2
-    _one_line_error(capsys, "not a granp checkpoint")
+    one_line_error(capsys, "not a granp checkpoint")
     assert not (tmp_path / "x.ckpt").exists()
 
 

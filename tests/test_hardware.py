@@ -4,6 +4,7 @@ evaluate and Predictor on a chosen device."""
 import pytest
 import yaml
 
+from conftest import one_line_error
 from granp.cli import main
 from granp.core.errors import GranpError
 from granp.training.config import TrainConfig
@@ -15,14 +16,6 @@ def _exit_code(argv) -> int:
         return main(argv)
     except SystemExit as exc:
         return exc.code
-
-
-def _one_line_error(capsys, *parts) -> str:
-    lines = capsys.readouterr().err.strip().splitlines()
-    assert len(lines) == 1, lines
-    for part in parts:
-        assert part in lines[0], lines[0]
-    return lines[0]
 
 
 def test_trainer_options_pass_through_and_are_recorded(tiny_prepared, tiny_run, tmp_path):
@@ -91,10 +84,10 @@ def test_sweep_and_benchmark_check_hardware_before_any_run(tiny_prepared, tmp_pa
     sweep_out, bench_out = tmp_path / "sweep", tmp_path / "bench"
     assert _exit_code(["sweep", "--data", str(tiny_prepared), "--hidden", "16", "--heads", "2", "--out", str(sweep_out),
                        "--max-steps", "2", "--precision", "3"]) == 2  # fmt: skip
-    _one_line_error(capsys, "precision", "'3'")
+    one_line_error(capsys, "precision", "'3'")
     assert _exit_code(["benchmark", "--data", str(tiny_prepared), "--models", "cv,granp", "--out", str(bench_out),
                        "--max-steps", "2", "--strategy", "nope"]) == 2  # fmt: skip
-    _one_line_error(capsys, "strategy", "'nope'")
+    one_line_error(capsys, "strategy", "'nope'")
     assert not sweep_out.exists() and not (bench_out / "runs").exists()
 
 
@@ -129,7 +122,7 @@ def test_evaluate_and_predictor_on_a_chosen_device(tiny_run, tmp_path, capsys):
         resolve_device("toaster")
     if not torch.cuda.is_available():
         assert main(["evaluate", "--ckpt", str(ckpt), "--data", data, "--accelerator", "cuda"]) == 2
-        _one_line_error(capsys, "device 'cuda'", "no CUDA GPU")
+        one_line_error(capsys, "device 'cuda'", "no CUDA GPU")
 
 
 def test_tensorboard_logger_or_one_line_when_the_extra_is_missing(
@@ -148,5 +141,5 @@ def test_tensorboard_logger_or_one_line_when_the_extra_is_missing(
     monkeypatch.setattr(importlib.util, "find_spec", lambda name, *a: None if name == "tensorboard" else real(name, *a))
     capsys.readouterr()
     assert main([*argv, "--out", str(tmp_path / "none")]) == 2
-    _one_line_error(capsys, "tensorboard is not installed", "granp[tensorboard]")
+    one_line_error(capsys, "tensorboard is not installed", "granp[tensorboard]")
     assert not (tmp_path / "none").exists()

@@ -5,10 +5,10 @@ import numpy as np
 import pytest
 import torch
 
+from conftest import elbo_steps
 from granp.core.distributions import BivariateGaussian, GaussianMixture
 from granp.data.prepared import PreparedData
 from granp.evaluation.online_calibration import OnlineCalibration, OnlineEvidence
-from granp.losses.elbo import elbo_loss
 from granp.models.cv import cv_extrapolation
 from granp.models.decoder import MODE_SPACING
 from granp.models.granp_options import GranpOptions
@@ -85,16 +85,7 @@ def test_mixture_granp_learns_and_reads_no_manoeuvre_label(tiny_prepared):
     data = PreparedData(tiny_prepared)
     model = _model(data, modes=3)
     train = data.split("train")
-    ctx, tgt = train[np.arange(16)], train[np.arange(16, 112)]
-    opt = torch.optim.Adam(model.parameters(), lr=3e-3)
-    losses = []
-    for _ in range(40):
-        pred, post, prior, _ = model.training_forward(ctx, tgt)
-        out = elbo_loss(pred, tgt["fut"], post, prior)
-        opt.zero_grad()
-        out["loss"].backward()
-        opt.step()
-        losses.append(out["loss"].item())
+    losses = elbo_steps(model, train[np.arange(16)], train[np.arange(16, 112)], 40)
     assert np.mean(losses[-5:]) < np.mean(losses[:5]) - 5.0
     model.eval()
     test = data.split("test")[np.arange(20)]

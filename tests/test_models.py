@@ -2,11 +2,11 @@ import numpy as np
 import pytest
 import torch
 
+from conftest import elbo_steps
 from granp.core.distributions import BivariateGaussian
 from granp.data.prepared import PreparedData
 from granp.layers.conv_mlp import ConvMLP
 from granp.layers.gat import GATLayer
-from granp.losses.elbo import elbo_loss
 from granp.models.cv import CVOptions, cv_extrapolation, residual_cov
 from granp.models.granp_options import GranpOptions
 from granp.models.registry import build_model
@@ -121,17 +121,7 @@ def test_loss_decreases_on_a_tiny_batch(tiny_prepared):
     data = PreparedData(tiny_prepared)
     train = data.split("train")
     model = _model(data)
-    ctx, tgt = train[np.arange(16)], train[np.arange(16, 48)]
-    opt = torch.optim.Adam(model.parameters(), lr=3e-3)
-    losses = []
-    for _ in range(60):
-        pred, post, prior, _ = model.training_forward(ctx, tgt)
-        out = elbo_loss(pred, tgt["fut"], post, prior)
-        opt.zero_grad()
-        out["loss"].backward()
-        opt.step()
-        losses.append(out["loss"].item())
-        assert out["kl"].item() >= 0
+    losses = elbo_steps(model, train[np.arange(16)], train[np.arange(16, 48)], 60)
     assert np.mean(losses[-5:]) < np.mean(losses[:5]) - 5.0
 
 

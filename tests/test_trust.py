@@ -7,16 +7,8 @@ import sys
 
 import pytest
 
+from conftest import one_line_error
 from granp.cli import main
-
-
-def _one_line_error(capsys, *parts) -> str:
-    err = capsys.readouterr().err
-    lines = err.strip().splitlines()
-    assert len(lines) == 1, err
-    for part in parts:
-        assert part in lines[0], lines[0]
-    return lines[0]
 
 
 # -- checkpoints ------------------------------------------------------------------------------
@@ -44,7 +36,7 @@ def test_checkpoint_with_pickle_code_is_refused_and_its_code_does_not_run(tiny_r
     ]
     for argv in commands:
         assert main(argv) == 2
-        _one_line_error(capsys, str(evil), "refused")
+        one_line_error(capsys, str(evil), "refused")
     from granp.core.errors import GranpError
     from granp.serving.predictor import Predictor
 
@@ -63,9 +55,9 @@ def test_command_refuses_a_model_it_cannot_serve(tiny_run, tmp_path, capsys):
     torch.save(ckpt, other)
     data = str(tiny_run["data"])
     assert main(["plot", "attention", "--ckpt", str(other), "--data", data, "--out", str(tmp_path / "f")]) == 2
-    _one_line_error(capsys, str(other), "slstm checkpoint", "attention")
+    one_line_error(capsys, str(other), "slstm checkpoint", "attention")
     assert main(["evaluate", "--model", "granp", "--ckpt", str(other), "--data", data]) == 2
-    _one_line_error(capsys, str(other), "a slstm checkpoint, not granp")
+    one_line_error(capsys, str(other), "a slstm checkpoint, not granp")
 
 
 def test_shipped_and_fresh_checkpoints_load_weights_only(tiny_run):
@@ -126,7 +118,7 @@ def test_each_corruption_of_a_prepared_folder_is_one_line_and_exit_2(tiny_prepar
         message = f"test.npz: {size // 2} bytes, summary.json records {size}"
     damage(data, other_prepared)
     assert main(["evaluate", "--model", "cv", "--data", str(data)]) == 2
-    _one_line_error(capsys, message)
+    one_line_error(capsys, message)
 
 
 def test_same_size_damage_is_found_by_verify(tiny_prepared, tmp_path, capsys):
@@ -138,7 +130,7 @@ def test_same_size_damage_is_found_by_verify(tiny_prepared, tmp_path, capsys):
     raw[-200] ^= 0xFF  # inside the stored arrays; the size stays the same
     (data / "val.npz").write_bytes(bytes(raw))
     assert main(["verify", "--data", str(data)]) == 2
-    _one_line_error(capsys, "val.npz: SHA-256 differs from summary.json")
+    one_line_error(capsys, "val.npz: SHA-256 differs from summary.json")
 
 
 def test_samples_pointing_outside_the_frames_are_refused(tiny_prepared, other_prepared, tmp_path, capsys):
@@ -151,7 +143,7 @@ def test_samples_pointing_outside_the_frames_are_refused(tiny_prepared, other_pr
     summary["files"]["frames.npz"] = other["files"]["frames.npz"]
     (data / "summary.json").write_text(json.dumps(summary))
     assert main(["evaluate", "--model", "cv", "--data", str(data)]) == 2
-    _one_line_error(capsys, "test.npz: ", "frames.npz (from another run?)")
+    one_line_error(capsys, "test.npz: ", "frames.npz (from another run?)")
 
 
 def test_interrupted_prepare_leaves_no_summary(tiny_prepared, tmp_path, monkeypatch):
@@ -221,7 +213,7 @@ def test_bad_options_exit_2_on_one_line_and_leave_the_run_folder_as_it_was(tiny_
     cmd = ["train", "--data", str(tiny_prepared), "--out", str(out), "--max-epochs", "1", "--quiet", *extra, *argv]
     with pytest.raises(SystemExit) if config is None else _no_raise():
         assert main(cmd) == 2
-    _one_line_error(capsys, message)
+    one_line_error(capsys, message)
     assert not out.exists()
 
 
@@ -243,10 +235,10 @@ def test_a_failed_start_does_not_stick(tiny_run, tmp_path, capsys):
     bad.write_text("options: {heads: 3}\n")
     argv = ["train", "--data", str(tiny_run["data"]), "--out", str(out), "--max-steps", "2", "--quiet"]
     assert main(argv + ["--config", str(bad)]) == 2
-    _one_line_error(capsys, "option 'heads': must be a divisor of hidden (64), got 3")
+    one_line_error(capsys, "option 'heads': must be a divisor of hidden (64), got 3")
     assert sorted(p.name for p in out.iterdir()) == ["notes.txt"]
     assert main(argv + ["--resume", "--config", str(tiny_run["cfg"])]) == 2
-    _one_line_error(capsys, "no checkpoint to resume from; start the run without --resume")
+    one_line_error(capsys, "no checkpoint to resume from; start the run without --resume")
     assert main(argv + ["--config", str(tiny_run["cfg"])]) == 0
 
 
@@ -255,7 +247,7 @@ def test_resume_and_reuse_refuse_other_data(tiny_run, other_prepared, tmp_path, 
     shutil.copytree(tiny_run["out"], copy)
     argv = ["train", "--out", str(copy), "--config", str(tiny_run["cfg"]), "--max-epochs", "2", "--resume", "--quiet"]
     assert main(argv + ["--data", str(other_prepared)]) == 2
-    _one_line_error(capsys, "was trained on other data")
+    one_line_error(capsys, "was trained on other data")
     from granp.core.errors import GranpError
     from granp.data.prepared import PreparedData
     from granp.training.config import TrainConfig
@@ -279,7 +271,7 @@ def test_report_without_its_benchmark_json_is_one_line(tiny_run, tmp_path, capsy
     )
     capsys.readouterr()
     assert main(["report", "--run", str(run), "--benchmark", str(tmp_path / "nothing")]) == 2
-    _one_line_error(capsys, "benchmark.json: not found")
+    one_line_error(capsys, "benchmark.json: not found")
     assert not (run / "figures").exists() and not (run / "report.md").exists()
 
 
