@@ -109,6 +109,7 @@ def test_predict_shapes(name, data):
     torch.testing.assert_close(model.predict(batch).mean, pred.mean)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", BASELINES)
 def test_loss_decreases_on_a_tiny_batch(name, data):
     torch.manual_seed(0)
@@ -130,6 +131,7 @@ def test_loss_decreases_on_a_tiny_batch(name, data):
     assert np.mean(values[-5:]) < np.mean(values[:5]) - 0.1 * abs(np.mean(values[:5]))
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", ["cslstm", "nlslstm"])
 def test_mse_pretraining_then_nll(name, data):
     model = _model(name, data, pretrain_epochs=2)
@@ -139,6 +141,7 @@ def test_mse_pretraining_then_nll(name, data):
     torch.testing.assert_close(later["loss"].detach(), later["nll_nats"] + later["maneuver_ce"])
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", ["slstm", "cslstm", "nlslstm", "pip", "sgan"])
 def test_inputs_option_chooses_what_the_encoder_reads(name, data):
     """`kinematics` reads the history's speed and acceleration; the original's inputs do not."""

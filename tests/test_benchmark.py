@@ -87,6 +87,7 @@ def test_config_lookup_budget_and_overrides(tiny_configs, monkeypatch, tmp_path)
         run_benchmark("unused", ["slstm"], tmp_path / "o", overrides=over, log=lambda *_: None)
 
 
+@pytest.mark.slow
 def test_benchmark_json_means_and_stds_over_seeds(bench):
     summary = read_benchmark(bench)
     assert summary["schema"] == SCHEMA and summary["seeds"] == [0, 1]
@@ -174,6 +175,7 @@ def test_benchmark_reuses_resumes_and_redoes_only_what_changed(bench, tiny_prepa
     assert read_benchmark(bench)["models"][0]["used"]["steps"] == [3, 3]
 
 
+@pytest.mark.slow
 def test_checkpoints_from_a_folder(bench, tiny_prepared, tmp_path):
     ckpts = tmp_path / "ckpts"
     ckpts.mkdir()
@@ -240,6 +242,7 @@ def test_markdown_marks_best_dashes_what_a_model_lacks_and_never_invents_figures
     assert "- **sgan**: fitted Gaussian" in lines
 
 
+@pytest.mark.slow
 def test_report_reads_the_benchmark(bench, tiny_run, tmp_path):
     from granp.evaluation.evaluate import evaluate, write_json
     from granp.experiments.report import write_report

@@ -22,6 +22,7 @@ def _used(run):
     return json.loads((run / "run.json").read_text())["used"]
 
 
+@pytest.mark.slow
 def test_samples_seen_stop_the_run_and_travel_in_the_checkpoint(tiny_prepared, tmp_path):
     run = tmp_path / "run"
     train(tiny_prepared, run, _cfg(max_samples=100), progress=False)
@@ -46,6 +47,7 @@ def test_a_run_stopped_by_max_steps_inside_an_epoch_is_validated_at_its_last_ste
     assert (run / "checkpoints" / "best.ckpt").exists()
 
 
+@pytest.mark.slow
 def test_early_stopping_counts_validation_checks_without_improvement(tiny_prepared, tmp_path):
     # lr 1e-30 leaves the weights as they are: every check after the first brings no improvement.
     cfg = _cfg(lr=1e-30, max_steps=50, patience=2, val_every_n_samples=64)

@@ -80,6 +80,7 @@ def test_untrained_mixture_starts_from_uniform_weights_and_parted_lateral_modes(
     assert torch.isfinite(pred.nll(batch["fut"])).all()
 
 
+@pytest.mark.slow
 def test_mixture_granp_learns_and_reads_no_manoeuvre_label(tiny_prepared):
     torch.manual_seed(0)
     data = PreparedData(tiny_prepared)

@@ -214,6 +214,7 @@ def simulated(tmp_path_factory):
     return [one_way_10hz(rec, d, recording_id=i) for i, d in ((1, 2), (2, 1))]
 
 
+@pytest.mark.slow
 def test_round_trip_highd_and_ngsim_prepare_to_the_same_samples(simulated, tmp_path):
     from granp.data.preparation import prepare
     from granp.io.highd import write_recording

@@ -41,6 +41,7 @@ def test_prepare_bar_on_a_terminal_off_with_quiet_or_a_pipe(highd, tmp_path, cap
     assert capsys.readouterr().err == ""  # not a terminal: no bar
 
 
+@pytest.mark.slow
 def test_evaluate_bar_over_batches_and_benchmark_line_per_run(tiny_prepared, tmp_path, capsys, monkeypatch):
     term = _Terminal()
     monkeypatch.setattr(sys, "stderr", term)

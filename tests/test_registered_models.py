@@ -87,6 +87,7 @@ def test_prediction_never_reads_the_future_or_labels(name, data):
         _same(other, pred)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", TRAINED)
 def test_checkpoint_round_trip(name, data, tiny_prepared, tmp_path):
     cfg = TrainConfig(model=name, batch_size=32, max_epochs=1, max_steps=3, options=TINY_MODEL_OPTIONS[name])

@@ -35,6 +35,7 @@ def expected_start(init_ckpt, data, seed):
     return module.state_dict()
 
 
+@pytest.mark.slow
 def test_init_keeps_weights_and_stats_and_refits_on_new_data(tiny_run, other_prepared, tmp_path, one_thread):
     init = tiny_run["out"] / "checkpoints" / "best.ckpt"
     cfg = tmp_path / "slow.yaml"
