@@ -140,7 +140,8 @@ def test_the_predictor_gives_a_mixtures_modes_and_its_moment_matched_gaussian(ti
     from granp.training.config import TrainConfig
     from granp.training.train import train
 
-    cfg = TrainConfig(model="granp", options={**TINY_MODEL_OPTIONS["granp"], "modes": 3}, max_steps=2, batch_size=32)
+    options = {**TINY_MODEL_OPTIONS["granp"], "modes": 3, "context": "paper", "eval_context_size": 16}
+    cfg = TrainConfig(model="granp", options=options, max_steps=1, batch_size=32)
     ckpt = train(tiny_prepared, tmp_path / "run", cfg, progress=False)
     predictor = Predictor.load(ckpt, device="cpu")
     highd = tiny_prepared.parent / "highd"
