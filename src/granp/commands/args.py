@@ -101,7 +101,7 @@ class Deprecated(argparse.Action):
         super().__init__(option_strings, dest, help=argparse.SUPPRESS, **kwargs)
 
     def __call__(self, parser, namespace, values, option_string=None):
-        if values is None:  # a positional alias that was not given
+        if values is None:  # no positional alias given
             return
         deprecated(parser.prog, option_string or f"the positional {self.metavar}", self.use)
         setattr(namespace, self.into, values)

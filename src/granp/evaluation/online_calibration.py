@@ -45,7 +45,7 @@ class OnlineCalibration:
     # (docs/experiments/2026-12-15-online-spread-calibration.md): a short window follows traffic best, the mean
     # beats the quantile in NLL, and narrowing costs the calibrated GRANP more NLL (heavy-tailed errors) than
     # it gains anywhere.
-    window_s: float = 20.0  # how far back evidence reaches (by when its truth was observed)
+    window_s: float = 20.0  # how far back evidence reaches (by the time its truth is observed)
     prior_weight: float = 50.0  # pseudo-observations at the model's own spread (s2 = 1)
     statistic: str = "mean"  # mean | quantile
     upward_only: bool = True  # never narrow the model's spread

@@ -128,7 +128,7 @@ def context_adaptation(ckpt: str | Path, data: str | Path, split: str = "test", 
     err, spread, sq, inside = [], [], [], []
     for idx in SceneBatches(sets.keys, batch_size):
         b = sets[idx]
-        full = b["ctx_mask"] & b["ctx_fut_mask"][..., -1]  # windows whose 5 s step was observed
+        full = b["ctx_mask"] & b["ctx_fut_mask"][..., -1]  # windows whose 5 s step is observed by t
         hist = b["ctx_hist"].reshape(-1, *b["ctx_hist"].shape[2:])
         res = b["ctx_fut"][..., -1, :] - cv_extrapolation(hist, steps, dt)[:, -1].view(*full.shape, 2)
         e2 = (res.pow(2).sum(-1) * full).sum(1) / full.sum(1).clamp_min(1)

@@ -45,7 +45,7 @@ def highway_image(upper: list[float], lower: list[float], width_m: float) -> np.
 def write_highway_image(path: str | Path, upper: list[float], lower: list[float], tracks: pd.DataFrame) -> None:
     import matplotlib.image
 
-    # The observed window ends where the last vehicle centre was seen.
+    # The observed window ends at the last vehicle centre seen in the tracks.
     right = float((tracks["x"] + tracks["width"] / 2).max()) if len(tracks) else 420.0
     img = highway_image(upper, lower, max(right, 1.0))
     with atomic_path(path) as tmp:

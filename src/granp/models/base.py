@@ -21,7 +21,7 @@ from torch import nn
 
 class TrajectoryModel(nn.Module):
     Options: ClassVar[type]  # dataclass of the model's hyperparameters (defaults from its paper)
-    options: object  # the instance of Options the model was built with
+    options: object  # the instance of Options the model is built with
 
     # False: nothing is learnt by gradient steps; `setup_training` fits all there is (constant
     # velocity), so `granp train` refuses it and evaluate/benchmark fit it on the training split.

@@ -68,7 +68,7 @@ class GranpOptions:
         w = self.deterministic_window_s
         require(self, "deterministic_window_s", w is None or w > 0, "positive or null")
 
-    # Backward compatibility (granp.models.granp_compat): options added since a checkpoint was saved, and
+    # Backward compatibility (granp.models.granp_compat): options a checkpoint may lack (saved before they existed), and
     # the old name of `decoding`.
     SAVED_BEFORE = SAVED_BEFORE
     upgrade = staticmethod(upgrade_options)

@@ -245,7 +245,7 @@ def _run(
 ) -> None:
     """Run SUMO in this process (libsumo), moving the drivers' speed factors and the zone's limit every DRIFT_PERIOD_S."""
     # libsumo prints a warning on import when pyarrow's version differs from the one its
-    # bundled (renamed) libarrow was built with; that copy only writes the parquet FCD.
+    # bundled (renamed) libarrow is built with; that copy only writes the parquet FCD.
     with contextlib.redirect_stdout(io.StringIO()):
         import libsumo
 
