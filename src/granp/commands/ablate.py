@@ -31,10 +31,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> None:
-    from granp.core.devices import using_device
     from granp.experiments.ablation import ablatable_model, run_ablation
 
     ablatable_model(args.ckpt)  # a model without parts to knock out is refused before anything runs
-    with using_device(inference_device(args)):  # the evaluations run there (the context figures on the CPU)
-        run_ablation(args.ckpt, args.data, args.out, args.split, args.seed)
+    # The evaluations run on the chosen device; the context figures on the CPU.
+    run_ablation(args.ckpt, args.data, args.out, args.split, args.seed, device=inference_device(args))
     print(f"wrote {args.out}/ablation.md and {args.out}/ablation.json")

@@ -7,25 +7,16 @@ torch device, since inference runs on one device.
 
 from __future__ import annotations
 
-import contextlib
-import contextvars
-
 from granp.core.errors import GranpError
 
 # The accelerators inference runs on (Lightning's names; tpu needs torch_xla and trains only).
 INFERENCE_ACCELERATORS = ("auto", "cpu", "cuda", "gpu", "mps")
 
-# The device a command chose, for library code it calls without a device (see using_device).
-_CHOSEN = contextvars.ContextVar("granp_inference_device", default=None)
-
 
 def resolve_device(device: str | None = None):
-    """A torch.device: "auto" is cuda when this machine has a GPU, else cpu; None is the device a
-    command chose (using_device), else "auto"."""
+    """A torch.device: "auto" (or None) is cuda when this machine has a GPU, else cpu."""
     import torch
 
-    if device is None and _CHOSEN.get() is not None:
-        return _CHOSEN.get()
     if device in (None, "auto"):
         return torch.device("cuda" if torch.cuda.is_available() else "cpu")
     try:
@@ -85,16 +76,6 @@ def resolve_inference_device(accelerator: str | None = "auto", devices: str | in
     except GranpError as exc:
         given = f"--accelerator {accelerator}" + (f" --devices {devices}" if devices not in (None, "auto") else "")
         raise GranpError(f"{given}: {exc}") from None
-
-
-@contextlib.contextmanager
-def using_device(device):
-    """Within the block, resolve_device(None) (library code called without a device) is `device`."""
-    token = _CHOSEN.set(device)
-    try:
-        yield device
-    finally:
-        _CHOSEN.reset(token)
 
 
 class OnDevice:

@@ -90,9 +90,9 @@ class GaussianMixture:
 
     @property
     def mean(self) -> torch.Tensor:
-        mu = self.components.mean  # [B, K, T, 2]
         if self.point == "mean":
             return self.mixture_mean
+        mu = self.components.mean  # [B, K, T, 2]
         best = self._weights().argmax(1)  # [B, T]
         return torch.gather(mu, 1, best[:, None, :, None].expand(-1, 1, -1, 2))[:, 0]
 

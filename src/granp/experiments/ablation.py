@@ -36,7 +36,13 @@ def ablatable_model(ckpt: str | Path) -> str:
 
 
 def run_ablation(
-    ckpt: str | Path, data: str | Path, out: str | Path, split: str = "test", seed: int = 0, log=print
+    ckpt: str | Path,
+    data: str | Path,
+    out: str | Path,
+    split: str = "test",
+    seed: int = 0,
+    log=print,
+    device=None,
 ) -> dict:
     out = Path(out)
     name = ablatable_model(ckpt)
@@ -44,7 +50,7 @@ def run_ablation(
     rate_hz = PreparedData(data).protocol.rate_hz
     for kind in (None, *ABLATIONS):
         metrics = TrajectoryMetrics(rate_hz)
-        r = evaluate(name, data, split, ckpt, seed=seed, ablate=kind, calibrate="none", metrics=metrics)
+        r = evaluate(name, data, split, ckpt, seed=seed, ablate=kind, device=device, calibrate="none", metrics=metrics)
         log(f"{kind or 'none'}: NLL at 5 s {r['nll_nats_m'][-1]:.3f} nats, RMSE at 5 s {r['rmse_m'][-1]:.3f} m")
         nll_5s.append(metrics.arrays()["nll"][:, -1])  # the same samples in the same order in every row
         if kind is not None:
