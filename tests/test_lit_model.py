@@ -47,7 +47,7 @@ def test_trainer_predict_returns_each_sample_once_with_the_models_prediction(tin
     with torch.no_grad():
         direct = module.model.predict(dm.splits["test"].batch(first["index"].numpy()))
     torch.testing.assert_close(first["prediction"].mean, direct.mean)
-    torch.testing.assert_close(first["prediction"].sigma, direct.sigma)
+    torch.testing.assert_close(first["prediction"].cov, direct.cov)
 
 
 def test_a_step_another_process_skips_is_skipped_here_too(tiny_run):

@@ -65,7 +65,7 @@ def _model(data, **kw):
 def test_granp_shapes_and_untrained_prediction(tiny_prepared, decoding):
     torch.manual_seed(0)
     data = PreparedData(tiny_prepared)
-    model = _model(data, decoding=decoding).eval()
+    model = _model(data, decoding=decoding, modes=1).eval()  # the mixture's start: test_mixture_decoder.py
     batch = data.split("test")[np.arange(6)]
     pred = model.predict(batch)
     assert pred.mean.shape == (6, 25, 2) and pred.sigma.shape == (6, 25, 2) and pred.rho.shape == (6, 25)
@@ -97,7 +97,7 @@ def test_checkpoints_from_before_decoding_load_and_predict_the_same(tiny_prepare
     """The state dict as GRANP kept it with cv_prior (fut_mean, fut_std, residual_scale on the model)."""
     torch.manual_seed(0)
     data = PreparedData(tiny_prepared)
-    model = _model(data, decoding=decoding).eval()
+    model = _model(data, decoding=decoding, modes=1).eval()  # checkpoints that old had one Gaussian
     for p in model.decoder.parameters():
         torch.nn.init.normal_(p, std=0.3)  # a zero last layer would hide the decoding's scale
     state = model.state_dict()
@@ -108,7 +108,7 @@ def test_checkpoints_from_before_decoding_load_and_predict_the_same(tiny_prepare
         residual_scale=state["decoding.cv_scale"],
     )
     torch.manual_seed(1)
-    fresh = _model(data, decoding=decoding).eval()
+    fresh = _model(data, decoding=decoding, modes=1).eval()
     fresh.load_state_dict(old)
     batch = data.split("test")[np.arange(6)]
     a, b = model.predict(batch), fresh.predict(batch)

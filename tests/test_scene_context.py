@@ -232,7 +232,7 @@ def test_each_ablation_changes_a_trained_toy_model(tiny_prepared, one_thread, co
     def predicted():
         batch = next(iter(model.make_loader(test, 256, training=False)))
         g = model.predict(batch)
-        return batch["index"], g.mean, g.sigma
+        return batch["index"], g.mean, g.cov.diagonal(dim1=-2, dim2=-1).sqrt()  # the (mixture's) sigmas
 
     idx0, mean0, sigma0 = predicted()
     for kind in ("deterministic", "latent", "context"):
@@ -404,8 +404,9 @@ def test_spread_from_h_z_keeps_r_out_of_the_spread(tiny_prepared):
         h, rep = model.embed(batch), model.encode_scene(batch)
         r, z = model.scene_r(batch, h, rep), rep.prior.mean[batch["scene"]]
         g, moved_r, moved_z = (model.decode_r(batch, h, r + dr, z + dz) for dr, dz in ((0, 0), (1.0, 0), (0, 1.0)))
-    assert (moved_r.mean - g.mean).abs().max() > 1e-3  # r* moves the mean ...
-    torch.testing.assert_close(moved_r.sigma, g.sigma)  # ... but not the spread
+    g, moved_r, moved_z = g.components, moved_r.components, moved_z.components  # the default mixture's
+    assert (moved_r.mean - g.mean).abs().max() > 1e-3  # r* moves the means ...
+    torch.testing.assert_close(moved_r.sigma, g.sigma)  # ... but not the spreads
     torch.testing.assert_close(moved_r.rho, g.rho)
     assert (moved_z.sigma / g.sigma - 1).abs().max() > 1e-3  # z does
     # The default reads [r*, H, z] for both, with the old parameters (old checkpoints load as they were).

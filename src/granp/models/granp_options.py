@@ -52,8 +52,10 @@ class GranpOptions:
     # decoder through z alone, while r* reads where the vehicles around the target are and what they just did
     deterministic_window_s: float | None = None
     # Futures per step: 1, the paper's one bivariate Gaussian; K > 1, a mixture of K whose weights (one set
-    # per target), means and spreads read r*, H_T and z (granp.models.decoder.MixtureDecoder).
-    modes: int = 1
+    # per target), means and spreads read r*, H_T and z (granp.models.decoder.MixtureDecoder). 3 (keep the
+    # lane, move over left or right) won the converged validation NLL by 0.87 nats against 1:
+    # docs/experiments/2026-12-22-mixture-decoder-on-validation.md
+    modes: int = 3
 
     def __post_init__(self):
         check_types(self)

@@ -4,7 +4,8 @@ The paper's decoder outputs z-scored absolute future positions ("we use the z-sc
 method for normalization"); here each future step has its own mean and scale
 (`decoding: absolute_per_step`, granp.models.decoding), since one z-score pooled over
 all 25 steps asks the network for the 1 s position to a few thousandths of the 5 s
-spread. Context as the paper reads it: random training pairs (`context: paper`).
+spread. Context as the paper reads it: random training pairs (`context: paper`), and one
+Gaussian per future step (`modes: 1`).
 `granp` itself decodes around constant velocity (`decoding: cv_residual`).
 """
 
@@ -22,6 +23,7 @@ class GranpPaperOptions(GranpOptions):
     context: str = "paper"
     spread_from: str = "all"  # the paper's decoder reads [r*, H, z] for the mean and the spread
     prior_nll_weight: float = 0.0  # the paper trains on the ELBO alone
+    modes: int = 1  # the paper's one bivariate Gaussian per future step
 
 
 class GRANPPaper(GRANP):
