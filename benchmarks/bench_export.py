@@ -35,7 +35,7 @@ from granp.core.protocol import Protocol
 from granp.data.prepared import PreparedData
 from granp.serving.export import export_onnx
 from granp.serving.onnx_runtime import OnnxPredictor, session
-from granp.serving.onnx_schema import example_batch
+from granp.serving.onnx_schema import example_batch, output_values
 from granp.training.checkpoints import load_checkpoint
 
 SHIPPED = Path(__file__).resolve().parents[1] / "checkpoints" / "granp_sim.ckpt"
@@ -93,7 +93,7 @@ def main() -> None:
         with torch.no_grad():
             want = model.predict(batch)
             got = predictor(feed)
-            diff = max(float(np.abs(got[k] - w.numpy()).max()) for k, w in zip(got, (want.mean, want.sigma, want.rho)))
+            diff = max(float(np.abs(got[k] - w.numpy()).max()) for k, w in zip(got, output_values(want), strict=True))
             t_torch, t_onnx = median_s([lambda b=batch: model.predict(b), lambda f=feed: predictor(f)], args.repeats)
             with mock.patch("torch.compiler.is_compiling", return_value=True):
                 t_padded, t_call = median_s(

@@ -13,7 +13,7 @@ from granp.cli import main
 from granp.core.distributions import GaussianMixture
 from granp.data.prepared import PreparedData
 from granp.serving.onnx_runtime import OnnxPredictor
-from granp.serving.onnx_schema import MIXTURE_OUTPUTS, OUTPUTS
+from granp.serving.onnx_schema import MIXTURE_OUTPUTS, OUTPUTS, output_values
 from granp.training.checkpoints import load_checkpoint
 from granp.training.config import TrainConfig
 
@@ -37,13 +37,12 @@ def _onnx_vs_torch(ckpt, path, data, n=300) -> tuple[float, list[str]]:
     got = session.run(None, {k: batch[k].numpy() for k in names})
     with torch.no_grad():
         pred = model.predict(batch)
+    want = output_values(pred)
     if isinstance(pred, GaussianMixture):  # its parameters: weights, then each component's mean, sigma, rho
-        want = (pred.weights, pred.components.mean, pred.components.sigma, pred.components.rho)
         k = pred.weights.shape[1]
         assert got[0].shape == (len(batch["hist"]), k) and got[1].shape == (len(batch["hist"]), k, 25, 2)
         assert np.allclose(got[0].sum(1), 1, atol=1e-5)
     else:
-        want = (pred.mean, pred.sigma, pred.rho)
         assert got[0].shape == (len(batch["hist"]), 25, 2)
     assert [o.name for o in session.get_outputs()] == list(MIXTURE_OUTPUTS if len(want) == 4 else OUTPUTS)
     return max(float(np.abs(g - w.numpy()).max()) for g, w in zip(got, want, strict=True)), names
@@ -62,12 +61,15 @@ def _grouped_vs_torch(ckpt, path, data, n=300) -> tuple[float, list[int]]:
     got = predictor({k: v.numpy() for k, v in batch.items() if torch.is_tensor(v)})
     with torch.no_grad():
         pred = model.predict(batch)
-    assert got["mean_m"].shape == (len(batch["hist"]), 25, 2)
+    want = output_values(pred)
+    assert list(got) == list(MIXTURE_OUTPUTS if isinstance(pred, GaussianMixture) else OUTPUTS)
+    assert got["mean_m"].shape[0] == len(batch["hist"]) and got["mean_m"].shape[-2:] == (25, 2)
     assert max(slots) == int(batch["nbr_mask"].sum(1).max())  # the widest group holds the largest count
-    return max(float(np.abs(got[k] - w.numpy()).max()) for k, w in zip(got, (pred.mean, pred.sigma, pred.rho))), slots
+    return max(float(np.abs(got[k] - w.numpy()).max()) for k, w in zip(got, want, strict=True)), slots
 
 
 def test_paper_context_is_baked_in(tiny_run, tmp_path, capsys):
+    """The tiny run is GRANP's default mixture (three modes); the shipped checkpoint below is one Gaussian."""
     ckpt, out = tiny_run["out"] / "checkpoints" / "best.ckpt", tmp_path / "paper.onnx"
     printed = _export(ckpt, out, capsys)
     assert "max |difference|" in printed and str(out) in printed
@@ -119,21 +121,6 @@ def test_a_mixture_model_exports_its_parameters(kind, tiny_prepared, tmp_path, c
     assert diff <= TOLERANCE
     if kind == "pip":  # the ego's planned future is an input
         assert {"ego_fut", "ego_mask", "ego_cell", "ego_slot"} <= set(names)
-
-
-def test_granp_with_modes_exports_its_mixture(tiny_prepared, tmp_path, capsys):
-    from granp.training.train import train
-
-    # Paper context: the mixture's export is the decoder's, and a stored context set traces fastest.
-    options = {**TINY_MODEL_OPTIONS["granp"], "modes": 3, "context": "paper", "eval_context_size": 16}
-    cfg = TrainConfig(model="granp", options=options, max_steps=1, batch_size=32)
-    ckpt = train(tiny_prepared, tmp_path / "run", cfg, progress=False)
-    out = tmp_path / "granp3.onnx"
-    _export(ckpt, out, capsys)
-    diff, names = _onnx_vs_torch(ckpt, out, tiny_prepared)
-    assert diff <= TOLERANCE
-    session = onnxruntime.InferenceSession(str(out), providers=["CPUExecutionProvider"])
-    assert session.get_outputs()[0].name == "weights"
 
 
 def test_sgan_takes_its_noise_as_an_input(tiny_prepared, tmp_path, capsys):

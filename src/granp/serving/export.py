@@ -16,7 +16,15 @@ import json
 from pathlib import Path
 
 from granp.core.errors import GranpError
-from granp.serving.onnx_schema import CHECK_SIZES, INPUTS, MIXTURE_OUTPUTS, OUTPUTS, TRACE_SIZES, example_batch
+from granp.serving.onnx_schema import (
+    CHECK_SIZES,
+    INPUTS,
+    MIXTURE_OUTPUTS,
+    OUTPUTS,
+    TRACE_SIZES,
+    example_batch,
+    output_values,
+)
 
 
 class _ReadKeys(dict):
@@ -35,8 +43,6 @@ class _ReadKeys(dict):
 def _predictor(model, names: list[str]):
     import torch
 
-    from granp.core.distributions import GaussianMixture
-
     class Predict(torch.nn.Module):  # not put in eval mode again: that would drop GRANP's encoded context
         def __init__(self):
             super().__init__()
@@ -48,10 +54,7 @@ def _predictor(model, names: list[str]):
                 samples = self.model.sample(batch, len(batch["noise"]), noise=batch["noise"])
                 pred = self.model.fit_gaussian(samples)
                 return pred.mean, pred.sigma, pred.rho
-            pred = self.model.predict(batch)
-            if isinstance(pred, GaussianMixture):
-                return pred.weights, pred.components.mean, pred.components.sigma, pred.components.rho
-            return pred.mean, pred.sigma, pred.rho
+            return output_values(self.model.predict(batch))
 
     return Predict()
 

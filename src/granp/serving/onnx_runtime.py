@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from concurrent.futures import ThreadPoolExecutor
 
-from granp.serving.onnx_schema import INPUTS, OUTPUTS
+from granp.serving.onnx_schema import INPUTS
 
 
 def session(path, threads: int = 1):
@@ -27,13 +27,16 @@ class OnnxPredictor:
     groups: a scene split over groups has its windows encoded in each); the outputs are put back in the batch's order (each target's prediction does
     not depend on the other targets of the call, so the grouping changes only the time). Why: the traced graph
     cannot group (the counts are data), and one call pads every target's graph to the batch's slots (GAT cost
-    V^2). `predictor(batch)` -> {"mean_m", "sigma_m", "rho"} as numpy arrays over the batch's targets."""
+    V^2). `predictor(batch)` -> the file's outputs by name as numpy arrays over the batch's targets: {"mean_m",
+    "sigma_m", "rho"}, or for a mixture {"weights", "mean_m", "sigma_m", "rho"} per component
+    (granp.serving.onnx_schema)."""
 
     def __init__(self, path, threads: int = 1):
         # Threads go to running groups side by side (one intra-op thread each, onnxruntime releases the GIL):
         # measured faster than splitting each group's small operators over the threads.
         self.session = session(path, 1)
         self.names = [i.name for i in self.session.get_inputs()]
+        self.outputs = [o.name for o in self.session.get_outputs()]
         # The calls run on the predictor's own threads (one pool for its life), which flush denormals: the
         # GAT's tiny edge weights and masked logits underflow exp, and onnxruntime's CPU kernels take several
         # times longer on denormal numbers (measured: the GAT softmax 3.2x; its own set_denormal_as_zero option
@@ -56,7 +59,7 @@ class OnnxPredictor:
         # Widest (dearest) group first, for balance when groups run side by side.
         parts = list(self.pool.map(lambda group: self._run(feed, group), split[::-1]))[::-1]
         out = {}
-        for k, name in enumerate(OUTPUTS):
+        for k, name in enumerate(self.outputs):
             out[name] = np.empty((len(counts), *parts[0][k].shape[1:]), parts[0][k].dtype)
             for group, part in zip(split, parts):
                 out[name][group] = part[k]

@@ -29,6 +29,16 @@ MIXTURE_OUTPUTS = {
     "sigma_m": (("B", "K", "F", 2), "float32", "mixture: each component's standard deviation of lat and lon"),
     "rho": (("B", "K", "F"), "float32", "mixture: each component's correlation of lat and lon"),
 }
+
+
+def output_values(pred) -> tuple:
+    """A prediction's parameters in the file's output order: OUTPUTS for a Gaussian, MIXTURE_OUTPUTS for a
+    GaussianMixture."""
+    if hasattr(pred, "components"):
+        return pred.weights, pred.components.mean, pred.components.sigma, pred.components.rho
+    return pred.mean, pred.sigma, pred.rho
+
+
 # Example sizes for tracing: all different from each other and from the fixed sizes, so no size is
 # mistaken for another (torch.export would tie equal sizes together).
 TRACE_SIZES = {"B": 7, "N": 5, "S": 3, "M": 9}
