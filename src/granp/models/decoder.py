@@ -101,7 +101,7 @@ class MixtureDecoder(nn.Module):
         if self.spread_net is not None:
             out = torch.cat([out, _run(self.spread_net, [h, z]).view(b, t, self.modes, 3)], -1)
         out = out.permute(0, 2, 1, 3)  # [B, K, T, 5]
-        mean = torch.stack([decoding.positions(out[:, k, :, :2], hist) for k in range(self.modes)], 1)
+        mean = decoding.positions(out[..., :2], hist)  # every mode at once: the base broadcasts over K
         sigma = decoding.unit * (self.sigma_floor + F.softplus(out[..., 2:4]))
         rho = self.rho_max * torch.tanh(out[..., 4])
         logits = _run(self.weight_net, [r.mean(1, keepdim=True), h.mean(1, keepdim=True), z])[:, 0]
