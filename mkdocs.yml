@@ -106,4 +106,6 @@ nav:
       - "2026-12-22: Causal input states": experiments/2026-12-22-causal-states.md
       - "2026-12-22: The shipped checkpoint on the four shifted sets": experiments/2026-12-22-shipped-checkpoint-on-the-shifted-sets.md
       - "2026-12-22: CommonRoad conversion speed": experiments/2026-12-22-commonroad-conversion-speed.md
+      - "2026-12-22: The shipped checkpoint retrained on every condition": experiments/2026-12-22-shipped-checkpoint-retrained-on-every-condition.md
+      - "2026-12-22: GRANP's speed with the mixture decoder": experiments/2026-12-22-mixture-decoder-speed.md
   - Reference: reference/api.md
