@@ -231,7 +231,8 @@ def test_vehicles_merge_from_and_exit_into_the_extra_lane_in_the_window(ramps):
     step = np.flatnonzero((vid[1:] == vid[:-1]) & (lane[1:] != lane[:-1])) + 1
     merges = step[(lane[step - 1] == extra[step]) & (lane[step] == outer[step])]
     exits = step[(lane[step - 1] == outer[step]) & (lane[step] == extra[step])]
-    assert len(merges) >= 5 and len(exits) >= 5
+    # About 8 vehicles per minute come from the on-ramps; some merge in the 30 m before the window.
+    assert len(merges) >= 3 and len(exits) >= 5
     # merges on the acceleration lane (it ends 220 m in), exits on the deceleration lane (the last 140 m)
     assert (s[merges] < 225).all() and (s[exits] > 275).all()
     on_extra = lane == extra

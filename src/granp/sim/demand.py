@@ -112,6 +112,22 @@ EMERGENCY_DECEL = {"Car": 9.0, "Truck": 7.0}
 # itself at high flows, and the desired speed needs gaps so long behind lorries
 # that the demand backs up.
 DEPART_SPEED = "last"
+# Drivers from the on-ramp (route "on") merge with a vType of their own: the drawn type's
+# copy (id + RAMP_TYPE_SUFFIX) with RAMP_MERGE's parameters, so that every other driver is
+# unchanged. LC2013 divides the gaps that a lane change needs on the target lane by
+# lcAssertive; at the drawn 0.8-2.0 a driver who finds no gap in the outer lane slows down
+# beside it, stops at the acceleration lane's end and the outer lane breaks down behind the
+# late merge (freeflow, three lanes, 2988 veh/h: 20 km/h for 40 s). Accepting a tenth of those
+# gaps, as drivers running out of lane do, they merge early and none stops up to 3000 veh/h;
+# 30 gives a collision at 3300 veh/h. (lcStrategic and lcLookaheadLeft change nothing: the
+# lane's end is in view from its start.) They enter the ramp at their desired speed and, held back by the vehicles
+# ahead on it, reach the acceleration lane at 70-90 km/h, as from a ramp's curve; entering at
+# the speed of the last vehicle on the ramp they reach it slower (cars 76 km/h on average
+# against 88) and take longer to find a gap
+# (docs/experiments/2026-12-22-ramps-and-four-lanes.md, "Follow-up: an on-ramp merge model").
+RAMP_TYPE_SUFFIX = "_on"
+RAMP_MERGE = {"lcAssertive": 10.0}
+RAMP_DEPART_SPEED = "desired"
 # Vehicles arrive in platoons of geometrically distributed size (Cowan-like
 # bunching): without it, headways at low flows are far longer than in highD.
 MEAN_PLATOON_SIZE = 3.0
@@ -319,10 +335,12 @@ def _vtype_xml(t: dict) -> str:
 
 
 def _vehicle_xml(v: dict) -> str:
+    on_ramp = v["route"] == "on"
+    type_id = v["type_id"] + (RAMP_TYPE_SUFFIX if on_ramp else "")
     return (
-        f'  <vehicle id="{v["sumo_id"]}" type="{v["type_id"]}" route="r{v["direction"]}{v["route"]}" '
+        f'  <vehicle id="{v["sumo_id"]}" type="{type_id}" route="r{v["direction"]}{v["route"]}" '
         f'depart="{v["depart"]:.2f}" departLane="{v["lane"]}" '
-        f'departSpeed="{DEPART_SPEED}" speedFactor="{v["speed_factor"]:.4f}"/>'
+        f'departSpeed="{RAMP_DEPART_SPEED if on_ramp else DEPART_SPEED}" speedFactor="{v["speed_factor"]:.4f}"/>'
     )
 
 
@@ -330,6 +348,13 @@ def write_routes(path: Path, types: pd.DataFrame, vehicles: pd.DataFrame, routes
     """``routes`` maps route id (r1, r2, r1on, ...: network.RoadLayout.routes) to the space-separated edges."""
     lines = ["<routes>"]
     lines += [_vtype_xml(t) for t in types.to_dict("records")]
+    # The on-ramp drivers' own types (RAMP_MERGE), only for the types that they drew.
+    ramp_types = set(vehicles.loc[vehicles["route"] == "on", "type_id"])
+    lines += [
+        _vtype_xml({**t, **RAMP_MERGE, "type_id": t["type_id"] + RAMP_TYPE_SUFFIX})
+        for t in types.to_dict("records")
+        if t["type_id"] in ramp_types
+    ]
     lines += [f'  <route id="{route}" edges="{edges}"/>' for route, edges in routes.items()]
     lines += [_vehicle_xml(v) for v in vehicles.to_dict("records")]
     lines.append("</routes>\n")

@@ -58,9 +58,10 @@ AFTER_ZONE_SUFFIX = "_mid"
 # a zipper node instead, it is a lane that goes on: drivers keep right to its end and
 # nearly all merge there.) The ramps' limit is the road's: a driver's desired speed is
 # their speed factor times the limit, so a ramp at 80 km/h holds lorries at 46 km/h.
-# Vehicles that find no gap stop at the lane's end, and the outer lane breaks down behind
-# them at high flows whatever the ramps' limit
-# (docs/experiments/2026-12-22-ramps-and-four-lanes.md).
+# With the drivers' own gap acceptance, those finding no gap stop at the lane's end and the
+# outer lane breaks down behind them at high flows whatever the ramps' limit; the on-ramp's
+# drivers therefore accept shorter gaps (demand.RAMP_MERGE,
+# docs/experiments/2026-12-22-ramps-and-four-lanes.md).
 ACCELERATION_LANE = (-30.0, 220.0)
 DECELERATION_LANE = (280.0, WINDOW_LENGTH)
 ACCELERATION_SUFFIX = "_acc"
