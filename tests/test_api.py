@@ -18,7 +18,7 @@ ROOT = Path(__file__).parents[1]
 SHIPPED = ROOT / "checkpoints" / "granp_sim.ckpt"
 COLUMNS = ["frame", "vehicle", "step", "future_frame", "x", "y", "cov_xx", "cov_xy", "cov_yy"]
 PUBLIC = ["Predictor", "read_recording", "simulate", "SimulationConfig", "prepare", "PreparedData",
-          "OnlineCalibration", "load_checkpoint"]  # fmt: skip
+          "OnlineCalibration", "causal_recording", "load_checkpoint"]  # fmt: skip
 
 
 @pytest.fixture(scope="module")
@@ -87,6 +87,28 @@ def test_a_folder_of_several_recordings_needs_recording_id(predictor, recordings
     want = predictor.predict_recording(recordings, frame=200, recording_id=2)
     assert sorted(got) == sorted(want) and len(got) == 40
     np.testing.assert_array_equal(got[1]["mean_xy"], want[1]["mean_xy"])
+
+
+def test_causal_recording_predictions_read_no_position_after_the_frame(predictor, recordings):
+    """granp.causal_recording: states from past positions only, so moving every position after the
+    frame changes no prediction at it; the recording's own (smoothed) states give other predictions."""
+    import granp
+    from granp.io.highd import Recording
+
+    rec, frame = granp.read_recording(recordings, 1), 300
+    tracks = rec.tracks.copy()
+    later = tracks["frame"] > frame
+    tracks.loc[later, "x"] += 1.0
+    tracks.loc[later, "y"] += 0.5
+    moved = Recording(tracks, rec.tracks_meta, rec.recording_meta)
+    got = predictor.predict_recording(granp.causal_recording(rec), frame)
+    again = predictor.predict_recording(granp.causal_recording(moved), frame)
+    recorded = predictor.predict_recording(rec, frame)
+    assert sorted(got) == sorted(again) == sorted(recorded) and len(got) > 10
+    for v in got:
+        np.testing.assert_allclose(again[v]["mean_xy"], got[v]["mean_xy"], atol=1e-6)
+        np.testing.assert_allclose(again[v]["cov_xy"], got[v]["cov_xy"], atol=1e-8)
+    assert max(np.abs(got[v]["mean_xy"] - recorded[v]["mean_xy"]).max() for v in got) > 1e-3
 
 
 def test_frames_outside_the_recording_or_its_histories_are_named(predictor, recordings):

@@ -8,6 +8,8 @@ The public API, importable from `granp` itself:
 - `prepare`: recordings to train/val/test samples, behind `granp prepare`;
 - `PreparedData`: a prepared folder, whose splits are PyTorch datasets;
 - `OnlineCalibration`: online spread calibration for `Predictor.predict_recording`;
+- `causal_recording`: a recording whose states are re-estimated from past positions only, as an
+  onboard tracker has them (`granp prepare --states causal`);
 - `load_checkpoint`: any checkpoint, opened safely.
 
 Each name is imported the first time it is used, so `import granp` (and `granp --help`) loads
@@ -25,6 +27,7 @@ _PUBLIC = {
     "prepare": ("granp.data.preparation", "prepare"),
     "PreparedData": ("granp.data.prepared", "PreparedData"),
     "OnlineCalibration": ("granp.evaluation.online_calibration", "OnlineCalibration"),
+    "causal_recording": ("granp.data.causal_states", "causal_recording"),
     "load_checkpoint": ("granp.training.checkpoints", "load_checkpoint"),
 }
 
@@ -37,6 +40,7 @@ __all__ = [
     "prepare",
     "PreparedData",
     "OnlineCalibration",
+    "causal_recording",
     "load_checkpoint",
 ]
 
@@ -44,6 +48,7 @@ __all__ = [
 # importing typing here); at run time __getattr__ imports each name on first use.
 TYPE_CHECKING = False
 if TYPE_CHECKING:
+    from granp.data.causal_states import causal_recording as causal_recording
     from granp.data.preparation import prepare as prepare
     from granp.data.prepared import PreparedData as PreparedData
     from granp.evaluation.online_calibration import OnlineCalibration as OnlineCalibration
