@@ -53,7 +53,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     g.add_argument("--calibrate", default="auto", choices=CALIBRATIONS,
                    help="online: scale each prediction's covariance at time t by how wrong the split's earlier "
                    "predictions of the same recording and direction were on the truths observed by t; auto (default): "
-                   "online for a model that predicts one Gaussian per step, none for a mixture (CS-LSTM, ...); "
+                   "online for a model that predicts a Gaussian or a mixture per step, none for the others (S-GAN); "
                    "none: the model's own spread, as published tables")  # fmt: skip
     g.add_argument("--calibration-window-s", type=float, default=None,
                    help=f"seconds of observed truths used (default {DEFAULTS['window_s']:g})")  # fmt: skip
@@ -121,7 +121,7 @@ def spread_heading(calibration: dict) -> str:
         return "spreads: online calibration"
     if calibration.get("requested") == "none":
         return "spreads: the model's own (--calibrate none)"
-    return "spreads: the model's own (no Gaussian per step to calibrate)"
+    return "spreads: the model's own (no likelihood per step to calibrate)"
 
 
 def run(args: argparse.Namespace) -> None:
