@@ -1,18 +1,12 @@
-"""The on-ramp drivers' own merge types in the generated SUMO routes (granp.sim.demand.RAMP_MERGE)."""
+"""The on-ramp drivers' own merge types in the generated SUMO routes (granp.sim.routes.RAMP_MERGE)."""
 
 import xml.etree.ElementTree as ET
 
 import numpy as np
 
-from granp.sim.demand import (
-    RAMP_DEPART_SPEED,
-    RAMP_MERGE,
-    RAMP_TYPE_SUFFIX,
-    sample_types,
-    sample_vehicles,
-    write_routes,
-)
+from granp.sim.demand import sample_types, sample_vehicles
 from granp.sim.network import RoadLayout
+from granp.sim.routes import RAMP_DEPART_SPEED, RAMP_MERGE, RAMP_TYPE_SUFFIX, write_routes
 
 
 def _routes(tmp_path, ramps: bool) -> ET.Element:

@@ -60,7 +60,7 @@ AFTER_ZONE_SUFFIX = "_mid"
 # their speed factor times the limit, so a ramp at 80 km/h holds lorries at 46 km/h.
 # With the drivers' own gap acceptance, those finding no gap stop at the lane's end and the
 # outer lane breaks down behind them at high flows whatever the ramps' limit; the on-ramp's
-# drivers therefore accept shorter gaps (demand.RAMP_MERGE,
+# drivers therefore accept shorter gaps (routes.RAMP_MERGE,
 # docs/experiments/2026-12-22-ramps-and-four-lanes.md).
 ACCELERATION_LANE = (-30.0, 220.0)
 DECELERATION_LANE = (280.0, WINDOW_LENGTH)

@@ -13,9 +13,10 @@ import numpy as np
 import pandas as pd
 
 from granp.core.options import positive, require
-from granp.sim.demand import DRIFT, sample_types, sample_vehicles, write_routes
+from granp.sim.demand import DRIFT, sample_types, sample_vehicles
 from granp.sim.drift import SpeedFactorDrift
 from granp.sim.network import LANES_PER_DIRECTION, RoadLayout, build_network
+from granp.sim.routes import write_routes
 from granp.sim.tracks import (
     FRAME_RATE,
     SMOOTHING_REACH_S,
