@@ -69,12 +69,8 @@ def test_mixture_inside_covers_95_percent_of_its_own_samples():
     assert draws.shape == (600, 4, 6, 2)
     inside = torch.stack([gm.inside(x) for x in draws]).float()
     assert inside.mean().item() == pytest.approx(0.95, abs=0.015)
-    # Deterministic: the threshold uses its own seeded draws, shared by the batch, so a sample's threshold
-    # is the same alone as in its batch.
+    # Deterministic: the threshold uses its own seeded draws.
     torch.testing.assert_close(gm.log_density_threshold(), gm.log_density_threshold())
-    one = GaussianMixture(gm.weights[2:3], BivariateGaussian(*(x[2:3] for x in (gm.components.mean,
-                          gm.components.sigma, gm.components.rho))))  # fmt: skip
-    torch.testing.assert_close(one.log_density_threshold(), gm.log_density_threshold()[2:3])
 
 
 def test_mixture_sampling_moments():

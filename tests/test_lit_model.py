@@ -32,7 +32,9 @@ def test_trainer_test_logs_the_evaluate_metrics(tiny_run):
     for h in range(1, 6):
         assert logged[f"test_rmse_m_{h}s"] == pytest.approx(single["rmse_m"][h - 1], abs=1e-4)
         assert logged[f"test_nll_nats_m_{h}s"] == pytest.approx(single["nll_nats_m"][h - 1], abs=1e-4)
-        assert logged[f"test_coverage95_{h}s"] == pytest.approx(single["coverage95"][h - 1], abs=1e-4)
+        # A mixture's 95 % region is estimated from seeded draws per batch: batched otherwise, the two
+        # loops agree within its Monte Carlo error (about 0.015 per sample), not to the digit.
+        assert logged[f"test_coverage95_{h}s"] == pytest.approx(single["coverage95"][h - 1], abs=0.01)
     assert logged["test_rmse_m"] == pytest.approx(sum(single["rmse_m"]) / 5, abs=1e-4)
 
 

@@ -68,8 +68,9 @@ class GaussianMixture:
     - `inside(y)` [B, T]: whether y lies in the mixture's 95 % highest-density region
       {x : p(x) >= tau}, with tau the 5 % quantile of p(X), X ~ the mixture, estimated
       per sample and step from `hdr_samples` draws of a generator seeded with `seed`
-      (the same random numbers every call and for every sample of a batch, so the result
-      is a deterministic function of the sample's own mixture, whatever its batch). With n draws the expected coverage of the estimated region is that of
+      (the same draws every call, so the result is a deterministic function of the
+      batch's mixtures; independent draws per sample, so that the estimation errors of a
+      split's samples average out rather than add up). With n draws the expected coverage of the estimated region is that of
       the exact one up to O(1/n) (about 0.95 +- 0.015 per point for n = 200, unbiased
       on average).
     """
@@ -135,19 +136,16 @@ class GaussianMixture:
     def nll(self, y: torch.Tensor) -> torch.Tensor:
         return -self.log_prob(y)
 
-    def sample(self, n: int, generator: torch.Generator | None = None, shared: bool = False) -> torch.Tensor:
-        """n draws per sample and step (each step's marginal): [n, B, T, 2]. With `shared` every sample of the
-        batch reads the same uniform and normal numbers (common random numbers), so its draws depend on its
-        own mixture alone, not on which batch it is in."""
+    def sample(self, n: int, generator: torch.Generator | None = None) -> torch.Tensor:
+        """n draws per sample and step (each step's marginal): [n, B, T, 2]."""
         c = self.components
-        w = self._weights().permute(0, 2, 1)  # [B, T, K]
-        b, t, k = w.shape
-        dev, dtype = c.mean.device, c.mean.dtype
-        nb = 1 if shared else b
-        u = torch.rand((n, nb, t), generator=generator).to(dev, w.dtype)
-        z = torch.randn((n, nb, t, 2), generator=generator).to(dev, dtype)
-        # the component by inverse CDF of the weights: the number of cumulative weights at or below u
-        idx = (u[..., None] >= w.cumsum(-1)[None, :, :, :-1]).sum(-1)  # [n, B, T]
+        logw = self._log_weights()  # [B, K, T]
+        b, k, t = logw.shape
+        dev = c.mean.device
+        w = logw.permute(0, 2, 1).reshape(b * t, k).softmax(-1)
+        idx = torch.multinomial(w.float().cpu(), n, replacement=True, generator=generator).to(dev)  # [B*T, n]
+        idx = idx.reshape(b, t, n).permute(2, 0, 1)  # [n, B, T]
+        z = torch.randn((n, b, t, 2), generator=generator).to(dev, c.mean.dtype)
 
         def pick(x):  # [B, K, T, ...] -> [n, B, T, ...]
             x = x.movedim(1, -1)  # [B, T, (2,) K]
@@ -162,10 +160,10 @@ class GaussianMixture:
         return torch.stack([x0, x1], -1)
 
     def log_density_threshold(self, prob: float = 0.95) -> torch.Tensor:
-        """[B, T]: the (1 - prob) quantile of log p(X), X ~ the mixture (Monte Carlo, common random numbers)."""
+        """[B, T]: the (1 - prob) quantile of log p(X), X ~ the mixture (Monte Carlo)."""
         gen = torch.Generator().manual_seed(self.seed)
         with torch.no_grad():
-            x = self.sample(self.hdr_samples, gen, shared=True)  # [n, B, T, 2]
+            x = self.sample(self.hdr_samples, gen)  # [n, B, T, 2]
             logp = torch.cat([self.log_prob(chunk) for chunk in x.split(25)])  # [n, B, T]
             return torch.quantile(logp, 1.0 - prob, dim=0)
 
