@@ -100,7 +100,9 @@ def test_ddp_on_two_cpu_processes_logs_the_metrics_of_the_whole_validation_split
     for h in range(1, 6):
         assert logged[f"val_rmse_m_{h}s"] == pytest.approx(single["rmse_m"][h - 1], abs=1e-4)
         assert logged[f"val_nll_nats_m_{h}s"] == pytest.approx(single["nll_nats_m"][h - 1], abs=1e-4)
-        assert logged[f"val_coverage95_{h}s"] == pytest.approx(single["coverage95"][h - 1], abs=1e-4)
+        # The mixture's 95 % region is estimated from seeded draws per batch, and two processes batch the
+        # split otherwise than one: equal within that Monte Carlo error on this small split, not to the digit.
+        assert logged[f"val_coverage95_{h}s"] == pytest.approx(single["coverage95"][h - 1], abs=0.02)
     # One optimiser step per pair of batches: each process served half of the epoch's batches.
     model = load_checkpoint(best).model
     epoch = model.make_loader(PreparedData(tiny_prepared).split("train"), model.loader_batch_size(48), training=True,
