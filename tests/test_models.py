@@ -6,10 +6,17 @@ from conftest import elbo_steps
 from granp.core.distributions import BivariateGaussian
 from granp.data.prepared import PreparedData
 from granp.layers.conv_mlp import ConvMLP
-from granp.layers.gat import GATLayer
+from granp.layers.gat import NO_EDGE, GATLayer, edge_bias
 from granp.models.cv import CVOptions, cv_extrapolation, residual_cov
 from granp.models.granp_options import GranpOptions
 from granp.models.registry import build_model
+
+
+def test_edge_bias_is_the_log_weight_of_an_edge_and_no_edge_elsewhere():
+    adj = torch.tensor([[1.0, 0.5, 0.0], [1e-3, 0.0, 2.0]])
+    expected = torch.tensor([[0.0, np.log(0.5), NO_EDGE], [np.log(1e-3), NO_EDGE, np.log(2.0)]], dtype=torch.float32)
+    torch.testing.assert_close(edge_bias(adj), expected)
+    assert (edge_bias(adj)[adj == 0] == NO_EDGE).all()  # exactly: exp of it beside a real edge is exactly 0
 
 
 def test_gat_attention_respects_adjacency():

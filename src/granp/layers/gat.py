@@ -54,9 +54,16 @@ class GATLayer(nn.Module):
 NO_EDGE = -1e9  # the logit bias of a missing edge: exp underflows to exactly 0 beside any real edge
 
 
+# Edge weights are clamped to this before the log: log(0) takes a slow path of the CPU's vectorised log (about
+# 40 times the time per element), and most entries of a sparse graph are zeros. A weight below it is an edge
+# exp(-69) strong, nothing beside a real one.
+MIN_EDGE = 1e-30
+
+
 def edge_bias(adj: torch.Tensor) -> torch.Tensor:
     """log A_ij where A_ij > 0, NO_EDGE elsewhere (the attention's additive bias)."""
-    return torch.log(adj).clamp_min(NO_EDGE)
+    log = adj.clamp_min(MIN_EDGE).log()
+    return (log + (adj <= 0).to(log.dtype) * NO_EDGE).clamp_min_(NO_EDGE)
 
 
 class GraphEncoder(nn.Module):
