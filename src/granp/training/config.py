@@ -62,6 +62,9 @@ class TrainConfig:
     seed: int = 0
     checkpoint_every_n_steps: int = 200  # resume point (checkpoints/last.ckpt), besides every epoch's end
     grad_clip: float = 5.0
+    # Exponential moving average of the weights (Lightning's EMAWeightAveraging), updated after every optimiser
+    # step: validation, best.ckpt and evaluation use the average; None: off (the paper trains without one).
+    ema_decay: float | None = None
     init: str | None = None  # checkpoint whose weights start the run (granp train --init; see training/init.py)
     # hardware: Lightning's Trainer options (also from a `trainer:` section; see TRAINER_KEYS)
     accelerator: str = "auto"
@@ -89,6 +92,7 @@ class TrainConfig:
             ("seed", 0 <= self.seed < 2**32, "in 0 .. 2^32 - 1"),
             ("checkpoint_every_n_steps", self.checkpoint_every_n_steps >= 1, "at least 1"),
             ("grad_clip", self.grad_clip >= 0, "0 (off) or positive"),
+            ("ema_decay", self.ema_decay is None or 0 < self.ema_decay < 1, "in (0, 1), or null (off)"),
             ("num_workers", self.num_workers >= 0, "0 or positive"),
         ):
             require(self, name, ok, need)

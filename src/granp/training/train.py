@@ -9,7 +9,7 @@ from pathlib import Path
 
 import lightning as L
 from lightning.fabric.utilities.exceptions import MisconfigurationException
-from lightning.pytorch.callbacks import ModelCheckpoint
+from lightning.pytorch.callbacks import EMAWeightAveraging, ModelCheckpoint
 from lightning.pytorch.loggers import CSVLogger, TensorBoardLogger
 
 from granp.core.errors import GranpError
@@ -120,6 +120,8 @@ def train(data: str | Path, out: str | Path, cfg: TrainConfig, resume: bool = Fa
         ResumePoints(ckpt_dir, cfg.checkpoint_every_n_steps),
         StepSeeds(cfg.seed),
     ]
+    if cfg.ema_decay is not None:
+        callbacks.append(EMAWeightAveraging(decay=cfg.ema_decay))
     trainer = make_trainer(
         cfg,
         default_root_dir=out,
