@@ -44,8 +44,9 @@ def test_feet_conversion_equals_nll_of_the_same_gaussian_in_feet():
 
 
 def _batch(recording, vehicle, lat, lon=None):
-    out = {"recording": torch.tensor(recording), "vehicle": torch.tensor(vehicle), "lat_label": torch.tensor(lat)}
-    return out if lon is None else {**out, "lon_label": torch.tensor(lon)}
+    lon = [0] * len(lat) if lon is None else lon  # no braking unless given
+    return {"recording": torch.tensor(recording), "vehicle": torch.tensor(vehicle), "lat_label": torch.tensor(lat),
+            "lon_label": torch.tensor(lon)}  # fmt: skip
 
 
 def test_rmse_nll_coverage_per_sample_and_per_agent():

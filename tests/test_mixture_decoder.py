@@ -122,9 +122,12 @@ def test_online_calibration_scales_a_mixture_about_its_mean():
     keys = np.stack([np.ones(n), np.ones(n), np.arange(n) * 10], -1).astype(np.int64)  # one recording, steps apart
     ev = OnlineEvidence(keys)
     batch = {"fut": truth, "recording": torch.ones(n, dtype=torch.long), "vehicle": torch.arange(n),
-             "lat_label": torch.zeros(n, dtype=torch.long), "index": torch.arange(n)}  # fmt: skip
+             "lat_label": torch.zeros(n, dtype=torch.long), "lon_label": torch.arange(n) % 2,
+             "index": torch.arange(n)}  # fmt: skip
     ev.add(narrow, batch)
-    calibrated, fut, _ = ev.calibrated(OnlineCalibration(window_s=1e6, prior_weight=1.0))
+    calibrated, fut, fields = ev.calibrated(OnlineCalibration(window_s=1e6, prior_weight=1.0))
+    # Every field the metrics group samples by comes back (the braking group reads lon_label).
+    assert all(torch.equal(fields[k], batch[k]) for k in batch)
     assert isinstance(calibrated, GaussianMixture)
     late = slice(n // 2, n)  # with the evidence of the first half gathered
     ratio = (calibrated.cov[late, :, 0, 0] / narrow.cov[late, :, 0, 0]).sqrt()

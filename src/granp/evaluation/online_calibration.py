@@ -161,7 +161,7 @@ class OnlineEvidence:
     about its mean (every component's mean and sigma, so its covariance grows by s2 and its weights stay),
     with the evidence d2 taken under its moment-matched Gaussian."""
 
-    KEPT = ("fut", "recording", "vehicle", "lat_label", "index")
+    KEPT = ("fut", "recording", "vehicle", "lat_label", "lon_label", "index")
 
     def __init__(self, keys: np.ndarray):
         self.keys, self.parts = np.asarray(keys, np.int64), []

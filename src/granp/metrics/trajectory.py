@@ -72,7 +72,7 @@ class TrajectoryMetrics(SampleStates):
         s = self.steps
         self._append(sq_err=squared_error(pred, fut, s), nll=pred.nll(fut)[:, s].double(), inside=pred.inside(fut)[:, s],
                      agent=torch.stack([batch["recording"], batch["vehicle"]], -1), lat=batch["lat_label"],
-                     lon=batch.get("lon_label", torch.zeros_like(batch["lat_label"])))  # fmt: skip
+                     lon=batch["lon_label"])  # fmt: skip
 
     def compute(self) -> dict:
         a = self.arrays()
