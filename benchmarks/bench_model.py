@@ -1,7 +1,7 @@
 """GRANP speed on this CPU at the default size: training and inference throughput, latency.
 
     python benchmarks/bench_model.py --data PREPARED [--context paper|scene] [--hidden 64 --heads 4]
-        [--spread-from all|h_z] [--scene-range-m 100] [--prior-nll-weight 1] [--modes 1|3] [--profile]
+        [--spread-from all|h_z] [--scene-range-m 100] [--prior-nll-weight 1] [--modes 1|3] [--profile] [--sections]
 
 Training: target samples per second through forward, loss (ELBO and prior term) and backward with Adam
 (batches as `granp train` serves them: paper context, 128 targets + 32 context
@@ -13,7 +13,9 @@ vehicle with its neighbours; scene, all test targets of one scene with its conte
 (the median scene, and the largest scene of the timed batches, up to 30 targets), median over 200 calls. Batches are gathered before timing; the
 time to gather them is printed apart. Beside each wall-clock figure, the same per CPU second of
 this process (with OMP_NUM_THREADS=1 the figure a busy, shared machine still measures fairly). --profile prints where the time of a training
-step goes (torch.profiler, top operators).
+step goes (torch.profiler, top operators); --sections, where the time of the last scene's prediction goes
+(median per call of each of GRANP's submodules, timed by forward hooks: the graph embedding and its GAT,
+the scene's window encoders, the scene attention and latent, the decoder).
 """
 
 from __future__ import annotations
@@ -39,6 +41,7 @@ def main() -> None:
     ap.add_argument("--heads", type=int, default=GranpOptions.heads)
     ap.add_argument("--steps", type=int, default=30)
     ap.add_argument("--profile", action="store_true")
+    ap.add_argument("--sections", action="store_true")
     ap.add_argument("--context", default=GranpOptions.context, choices=CONTEXTS)
     ap.add_argument("--spread-from", default=GranpOptions.spread_from, choices=SPREAD_FROM)
     ap.add_argument("--scene-range-m", type=float, default=GranpOptions.scene_range_m)
@@ -138,6 +141,41 @@ def main() -> None:
             f"latency, {label}{f' ({what})' if what else ''}: {1000 * np.median(times):.2f} ms median, "
             f"{1000 * np.percentile(times, 95):.2f} ms p95; {1000 * np.median(cpus):.2f} CPU ms median"
         )
+    if args.sections:
+        print_sections(model, one)
+
+
+def print_sections(model, batch, calls: int = 200) -> None:
+    """Median milliseconds per prediction spent in each submodule (a module called twice per prediction counts
+    both calls), timed by forward hooks."""
+    names = ["embedding", "embedding.gat", "embedding.lstm", "window_encoder", "latent_window_encoder",
+             "scene_attention", "scene_latent", "decoder"]  # fmt: skip
+    modules = {n: m for n, m in model.named_modules() if n in names}
+    spent = {n: [] for n in modules}
+    start: dict = {}
+    hooks = []
+    for n, m in modules.items():
+        hooks.append(m.register_forward_pre_hook(lambda _m, _i, n=n: start.__setitem__(n, time.perf_counter())))
+        hooks.append(m.register_forward_hook(lambda _m, _i, _o, n=n: spent[n].append(time.perf_counter() - start[n])))
+    totals = []
+    for _ in range(calls):
+        for v in spent.values():
+            v.append(None)  # marks the call's start
+        t0 = time.perf_counter()
+        model.predict(batch)
+        totals.append(time.perf_counter() - t0)
+    for h in hooks:
+        h.remove()
+    print(f"where the last scene's prediction goes ({1000 * np.median(totals):.2f} ms median with the hooks):")
+    for n, v in spent.items():
+        per_call, acc = [], 0.0
+        for x in v[1:] + [None]:
+            if x is None:
+                per_call.append(acc)
+                acc = 0.0
+            else:
+                acc += x
+        print(f"  {n:22s} {1000 * np.median(per_call):6.2f} ms")
 
 
 if __name__ == "__main__":
