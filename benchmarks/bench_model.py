@@ -151,31 +151,26 @@ def print_sections(model, batch, calls: int = 200) -> None:
     names = ["embedding", "embedding.gat", "embedding.lstm", "window_encoder", "latent_window_encoder",
              "scene_attention", "scene_latent", "decoder"]  # fmt: skip
     modules = {n: m for n, m in model.named_modules() if n in names}
-    spent = {n: [] for n in modules}
-    start: dict = {}
+    start, spent = {}, dict.fromkeys(modules, 0.0)  # this prediction's seconds per module
+    per_call = {n: [] for n in modules}
     hooks = []
     for n, m in modules.items():
         hooks.append(m.register_forward_pre_hook(lambda _m, _i, n=n: start.__setitem__(n, time.perf_counter())))
-        hooks.append(m.register_forward_hook(lambda _m, _i, _o, n=n: spent[n].append(time.perf_counter() - start[n])))
+        hooks.append(m.register_forward_hook(lambda _m, _i, _o, n=n: spent.__setitem__(
+            n, spent[n] + time.perf_counter() - start[n])))  # fmt: skip
     totals = []
     for _ in range(calls):
-        for v in spent.values():
-            v.append(None)  # marks the call's start
+        spent.update(dict.fromkeys(spent, 0.0))
         t0 = time.perf_counter()
         model.predict(batch)
         totals.append(time.perf_counter() - t0)
+        for n, x in spent.items():
+            per_call[n].append(x)
     for h in hooks:
         h.remove()
     print(f"where the last scene's prediction goes ({1000 * np.median(totals):.2f} ms median with the hooks):")
-    for n, v in spent.items():
-        per_call, acc = [], 0.0
-        for x in v[1:] + [None]:
-            if x is None:
-                per_call.append(acc)
-                acc = 0.0
-            else:
-                acc += x
-        print(f"  {n:22s} {1000 * np.median(per_call):6.2f} ms")
+    for n, v in per_call.items():
+        print(f"  {n:22s} {1000 * np.median(v):6.2f} ms")
 
 
 if __name__ == "__main__":
