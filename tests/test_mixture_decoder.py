@@ -6,7 +6,7 @@ import pytest
 import torch
 
 from conftest import elbo_steps
-from granp.core.distributions import BivariateGaussian, GaussianMixture
+from granp.core.distributions import BivariateGaussian, GaussianMixture, lower_quantile
 from granp.data.prepared import PreparedData
 from granp.evaluation.online_calibration import OnlineCalibration, OnlineEvidence
 from granp.models.cv import cv_extrapolation
@@ -40,6 +40,25 @@ def test_mixture_mean_and_covariance_are_its_moments():
     c0 = BivariateGaussian(g.components.mean[:, 0], g.components.sigma[:, 0], g.components.rho[:, 0])
     torch.testing.assert_close(one.nll(y), c0.nll(y))
     torch.testing.assert_close(one.cov, c0.cov)
+
+
+@pytest.mark.parametrize(("n", "q"), [(200, 0.05), (37, 0.05), (200, 0.01), (10, 0.3), (1, 0.05)])
+def test_lower_quantile_is_torch_quantile_bit_for_bit(n, q):
+    x = torch.randn(n, 64, 25, generator=torch.Generator().manual_seed(n))
+    assert torch.equal(lower_quantile(x, q), torch.quantile(x, q, dim=0))
+    assert torch.equal(lower_quantile(x[:, 0, 0], q), torch.quantile(x[:, 0, 0], q, dim=0))
+
+
+def test_each_draw_takes_its_component_parameters():
+    """With spreads near zero every draw sits on a component's mean, and each component gets its share."""
+    g = _mixture(b=3, k=3, t=4)
+    tight = GaussianMixture(g.weights, BivariateGaussian(g.components.mean, torch.full_like(g.components.sigma, 1e-6),
+                                                         g.components.rho))  # fmt: skip
+    x = tight.sample(20_000, torch.Generator().manual_seed(2))  # [n, B, T, 2]
+    d = (x[:, :, None] - g.components.mean[None]).abs().amax(-1)  # [n, B, K, T]
+    assert d.amin(2).max() < 1e-4  # on one of the means
+    share = torch.nn.functional.one_hot(d.argmin(2), 3).float().mean(0)  # [B, T, K]
+    torch.testing.assert_close(share, g.weights[:, None].expand_as(share), atol=0.015, rtol=0)
 
 
 def test_scaling_stretches_about_the_mean_and_keeps_it_a_density():

@@ -47,6 +47,15 @@ class BivariateGaussian:
         return BivariateGaussian(mean, torch.stack([sx, sy], -1), rho)
 
 
+def lower_quantile(x: torch.Tensor, q: float) -> torch.Tensor:
+    """torch.quantile(x, q, dim=0) with linear interpolation, bit for bit for finite x and a small q: from the few
+    smallest values (topk) rather than a sort of every column, five times faster for q = 0.05 of 200."""
+    rank = torch.tensor(q, dtype=x.dtype) * (x.shape[0] - 1)  # as torch.quantile computes it
+    lo, hi = int(rank.floor()), int(rank.ceil())
+    smallest = x.movedim(0, -1).topk(hi + 1, dim=-1, largest=False, sorted=True).values
+    return smallest[..., lo].lerp(smallest[..., hi], rank - lo)
+
+
 HDR_SAMPLES = 200  # Monte Carlo samples per sample and step for a mixture's 95 % region
 HDR_SEED = 0
 
@@ -146,13 +155,12 @@ class GaussianMixture:
         idx = torch.multinomial(w.float().cpu(), n, replacement=True, generator=generator).to(dev)  # [B*T, n]
         idx = idx.reshape(b, t, n).permute(2, 0, 1)  # [n, B, T]
         z = torch.randn((n, b, t, 2), generator=generator).to(dev, c.mean.dtype)
+        # each draw's component as a row of the [B, K, T] layout flattened: one index_select per field
+        # instead of a gather from an n-fold expanded copy
+        rows = (torch.arange(b, device=dev)[:, None] * (k * t) + torch.arange(t, device=dev) + idx * t).reshape(-1)
 
         def pick(x):  # [B, K, T, ...] -> [n, B, T, ...]
-            x = x.movedim(1, -1)  # [B, T, (2,) K]
-            x = x.unsqueeze(0).expand(n, *x.shape)
-            if x.dim() == 4:
-                return torch.gather(x, -1, idx[..., None]).squeeze(-1)
-            return torch.gather(x, -1, idx[..., None, None].expand(-1, -1, -1, 2, 1)).squeeze(-1)
+            return x.reshape(b * k * t, -1).index_select(0, rows).reshape(n, b, t, *x.shape[3:])
 
         mu, sigma, rho = pick(c.mean), pick(c.sigma), pick(c.rho)
         x0 = mu[..., 0] + sigma[..., 0] * z[..., 0]
@@ -165,7 +173,7 @@ class GaussianMixture:
         with torch.no_grad():
             x = self.sample(self.hdr_samples, gen)  # [n, B, T, 2]
             logp = torch.cat([self.log_prob(chunk) for chunk in x.split(25)])  # [n, B, T]
-            return torch.quantile(logp, 1.0 - prob, dim=0)
+            return lower_quantile(logp, 1.0 - prob)
 
     def inside(self, y: torch.Tensor, prob: float = 0.95) -> torch.Tensor:
         return self.log_prob(y) >= self.log_density_threshold(prob)
