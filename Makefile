@@ -28,8 +28,10 @@ demo: install
 	$(GRANP) evaluate --ckpt $(DEMO)/checkpoints/best.ckpt --data $(DEMO)/prepared --json $(DEMO)/eval_granp.json
 	$(GRANP) report --run $(DEMO)
 
+# Two workers, one thread each: a 2-core machine runs the suite in half the time; a module's tests stay on one
+# worker (--dist loadfile), so its fixtures are built once.
 test: install
-	$(VENV)/bin/python -m pytest
+	OMP_NUM_THREADS=1 $(VENV)/bin/python -m pytest -n 2 --dist loadfile
 
 bench: install
 	$(VENV)/bin/python benchmarks/bench_simulate.py

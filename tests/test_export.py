@@ -1,5 +1,6 @@
 """`granp export`: the ONNX file onnxruntime runs gives PyTorch's prediction on real batches (GRANP with paper
-context baked in, GRANP with scene context as inputs, a baseline); bad paths are one line and write nothing."""
+context baked in, GRANP with scene context as inputs, a mixture baseline, a Gaussian one with its noise as an
+input); bad paths are one line and write nothing."""
 
 from pathlib import Path
 
@@ -96,17 +97,6 @@ def test_scene_context_as_inputs(tiny_prepared, tmp_path, capsys):
     assert len(slots) in (4, OnnxPredictor.SCENE_GROUPS) and min(slots) < max(slots), slots
 
 
-def test_a_baseline(tiny_prepared, tmp_path, capsys):
-    from granp.training.train import train
-
-    cfg = TrainConfig(model="slstm", options=TINY_MODEL_OPTIONS["slstm"], max_steps=2, batch_size=32)
-    ckpt = train(tiny_prepared, tmp_path / "run", cfg, progress=False)
-    out = tmp_path / "slstm.onnx"
-    _export(ckpt, out, capsys)
-    diff, _ = _onnx_vs_torch(ckpt, out, tiny_prepared)
-    assert diff <= TOLERANCE
-
-
 # PiP stands for CS-LSTM's family here: it is a GridLSTM with CS-LSTM's encoder, social pooling and
 # manoeuvre mixture, plus the ego's inputs (one export of the family keeps `make test` under 10 minutes).
 @pytest.mark.parametrize("kind", ["pip"])
@@ -123,6 +113,8 @@ def test_a_mixture_model_exports_its_parameters(kind, tiny_prepared, tmp_path, c
         assert {"ego_fut", "ego_mask", "ego_cell", "ego_slot"} <= set(names)
 
 
+# S-GAN stands for the baselines that predict one Gaussian per step (the Gaussian fitted to its generator's
+# draws) and adds a noise input; one export of each kind of output keeps `make test` under 10 minutes.
 def test_sgan_takes_its_noise_as_an_input(tiny_prepared, tmp_path, capsys):
     from granp.training.train import train
 
@@ -134,6 +126,7 @@ def test_sgan_takes_its_noise_as_an_input(tiny_prepared, tmp_path, capsys):
     batch = next(iter(model.make_loader(PreparedData(tiny_prepared).split("test"), 200, training=False)))
     session = onnxruntime.InferenceSession(str(out), providers=["CPUExecutionProvider"])
     assert [i.name for i in session.get_inputs()] == ["hist", "nbr_hist", "nbr_mask", "noise"]
+    assert [o.name for o in session.get_outputs()] == list(OUTPUTS)  # one Gaussian per step, as every such model
     k, z = model.options.eval_samples, model.options.noise_dim
     feed = {k: batch[k].numpy() for k in ("hist", "nbr_hist", "nbr_mask")}
     # predict's own draws, as documented: the same noise gives PyTorch's fitted Gaussian
