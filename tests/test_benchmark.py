@@ -1,5 +1,6 @@
 import json
 import shutil
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -187,8 +188,21 @@ def test_checkpoints_from_a_folder(bench, tiny_prepared, tmp_path):
     assert summary["budget"] is None and summary["models"][0]["rmse_m_std"] is None  # one seed: no spread
     with pytest.raises(GranpError, match="checkpoint not found"):
         run_benchmark(tiny_prepared, ["sgan"], tmp_path / "x", ckpt_dir=str(ckpts), log=lambda *_: None)
-    with pytest.raises(GranpError, match="give one seed"):
+    with pytest.raises(GranpError, match="no seedS folders.*give one seed"):
         run_benchmark(tiny_prepared, ["slstm"], tmp_path / "x", seeds=[0, 1], ckpt_dir=str(ckpts), log=lambda *_: None)
+    # One folder per seed (checkpoints/table1's layout): each seed's runs load their own checkpoint.
+    seeds = tmp_path / "by_seed"
+    for s in (0, 1):
+        (seeds / f"seed{s}").mkdir(parents=True)
+    shutil.copy(ckpts / "slstm.ckpt", seeds / "seed0" / "slstm.ckpt")
+    with pytest.raises(GranpError, match=r"seed1/slstm.ckpt: checkpoint not found"):
+        run_benchmark(tiny_prepared, ["slstm"], tmp_path / "z", seeds=[0, 1], ckpt_dir=str(seeds), log=lambda *_: None)
+    shutil.copy(bench / "runs" / "slstm" / "seed1" / "checkpoints" / "best.ckpt", seeds / "seed1" / "slstm.ckpt")
+    both = read_benchmark(run_benchmark(tiny_prepared, ["slstm"], tmp_path / "z", seeds=[0, 1], ckpt_dir=str(seeds),
+                                        log=lambda *_: None))["models"][0]  # fmt: skip
+    assert [Path(r["checkpoint"]).parent.name for r in both["runs"]] == ["seed0", "seed1"]
+    trained = next(m for m in read_benchmark(bench)["models"] if m["model"] == "slstm")  # the same two checkpoints
+    assert both["rmse_m"] == trained["rmse_m"] and both["rmse_m_std"] == trained["rmse_m_std"] is not None
     with pytest.raises(GranpError, match="unknown model"):
         run_benchmark(tiny_prepared, ["cv", "nope"], tmp_path / "y", log=lambda *_: None)
     with pytest.raises(GranpError, match="a seed is listed twice"):

@@ -24,7 +24,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.description = (
         "Train each model once per seed with its packaged configuration and the same budget (optimiser steps, "
         "training samples seen, early stopping on validation; the configurations' epochs do not count), or load "
-        "DIR/NAME.ckpt from --ckpt-dir; evaluate every run on the test split and on its samples that have an ego, "
+        "DIR/seedS/NAME.ckpt (or DIR/NAME.ckpt, one seed) from --ckpt-dir; evaluate every run on the test split and on its samples that have an ego, "
         "with the same metrics and inference timing and the model's own spread (--calibrate none). Reads --data DIR "
         "(and --overrides, --ckpt-dir); writes OUT/benchmark.json (mean and standard deviation over seeds; schema in "
         "docs/benchmark_schema.md), OUT/benchmark.md (Table I: RMSE, NLL and 95 % coverage at 1-5 s, one column "
@@ -44,7 +44,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="model name -> options changed for this benchmark (e.g. a pre-training schedule that fits the "
                    "budget); recorded in benchmark.json")  # fmt: skip
     p.add_argument("--ckpt-dir", default=None, metavar="DIR",
-                   help="load NAME.ckpt from this folder instead of training (one seed)")  # fmt: skip
+                   help="load seedS/NAME.ckpt for every seed from this folder instead of training, or NAME.ckpt "
+                   "from a folder without seed folders (one seed)")  # fmt: skip
     add_quiet(p)
     add_budget_arguments(p, comparison=True)
     add_trainer_arguments(p)

@@ -16,7 +16,8 @@ CONFIG_ENV = "GRANP_BENCHMARK_CONFIGS"
 
 def check_request(models: list[str], seeds: list[int], ckpt_dir) -> dict:
     """The model classes of `models`, once the request is consistent: each model and seed once, at least one
-    of each, one seed with --ckpt-dir; an unknown model name fails here, before any training."""
+    of each, one seed with a --ckpt-dir that has no seed folders; an unknown model name fails here, before any
+    training."""
     from granp.models.registry import model_class
 
     if not models:
@@ -26,9 +27,23 @@ def check_request(models: list[str], seeds: list[int], ckpt_dir) -> dict:
             raise GranpError(f"a {what} is listed twice: {', '.join(map(str, items))}")
     if not seeds:
         raise GranpError("no seeds")
-    if ckpt_dir is not None and len(seeds) > 1:
-        raise GranpError("--ckpt-dir holds one checkpoint per model: give one seed")
+    if ckpt_dir is not None and len(seeds) > 1 and not _seed_folders(Path(ckpt_dir)):
+        raise GranpError(f"{ckpt_dir}: no seedS folders, so one checkpoint per model (NAME.ckpt): give one seed")
     return {name: model_class(name) for name in models}
+
+
+def _seed_folders(ckpt_dir: Path) -> bool:
+    return any(p.is_dir() and p.name[4:].isdigit() for p in ckpt_dir.glob("seed*"))
+
+
+def shipped_checkpoint(ckpt_dir: str | Path, name: str, seed: int) -> Path:
+    """The checkpoint of `name` and `seed` in a --ckpt-dir: DIR/seedS/NAME.ckpt (one folder per seed, as
+    checkpoints/table1 ships them), or DIR/NAME.ckpt in a folder without seed folders (one seed)."""
+    ckpt_dir = Path(ckpt_dir)
+    ckpt = ckpt_dir / f"seed{seed}" / f"{name}.ckpt" if _seed_folders(ckpt_dir) else ckpt_dir / f"{name}.ckpt"
+    if not ckpt.exists():
+        raise GranpError(f"{ckpt}: checkpoint not found (--ckpt-dir needs NAME.ckpt for every trained model and seed)")
+    return ckpt
 
 
 def read_overrides(path: str | Path | None) -> dict:

@@ -5,10 +5,9 @@ from __future__ import annotations
 from pathlib import Path
 
 import granp
-from granp.core.errors import GranpError
 from granp.experiments.benchmark.aggregate import aggregate
 from granp.experiments.benchmark.execute import INFERENCE_BATCH, INFERENCE_THREADS, evaluations, trained_checkpoint
-from granp.experiments.benchmark.plan import check_request, model_config, read_overrides
+from granp.experiments.benchmark.plan import check_request, model_config, read_overrides, shipped_checkpoint
 from granp.experiments.benchmark.results import SCHEMA, write_results
 from granp.training.budget import full_budget
 
@@ -17,7 +16,8 @@ def run_benchmark(data, models: list[str], out, seeds: list[int] = (0,), budget:
                   ckpt_dir: str | None = None, *, configs: str | Path | None = None, overrides: str | Path | None = None,
                   trainer: dict | None = None, log=print, progress: bool = False) -> Path:  # fmt: skip
     """Train or load, evaluate and tabulate `models` over `seeds`; returns `out`. See the package's docstring.
-    `ckpt_dir`: evaluate CKPT_DIR/NAME.ckpt instead of training (one seed). `progress`: a bar over runs on
+    `ckpt_dir`: evaluate its checkpoints instead of training (plan.shipped_checkpoint: CKPT_DIR/seedS/NAME.ckpt,
+    or CKPT_DIR/NAME.ckpt for one seed). `progress`: a bar over runs on
     stderr (when it is a terminal); `log` gets one line per run with its figures."""
     from granp.core.progress import bar
     from granp.data.prepared import PreparedData
@@ -84,9 +84,7 @@ def _one_run(data, out: Path, name: str, seed: int, needs_training: bool, ckpt_d
     if not needs_training:
         ckpt = None
     elif ckpt_dir is not None:
-        ckpt = Path(ckpt_dir) / f"{name}.ckpt"
-        if not ckpt.exists():
-            raise GranpError(f"{ckpt}: checkpoint not found (--ckpt-dir needs NAME.ckpt for every trained model)")
+        ckpt = shipped_checkpoint(ckpt_dir, name, seed)
     else:
         run_dir = out / "runs" / name / f"seed{seed}"
         ckpt = trained_checkpoint(data, run_dir, cfg, data_sha256, log)
