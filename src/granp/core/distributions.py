@@ -177,3 +177,12 @@ class GaussianMixture:
 
     def inside(self, y: torch.Tensor, prob: float = 0.95) -> torch.Tensor:
         return self.log_prob(y) >= self.log_density_threshold(prob)
+
+
+def stretched(pred, scale: torch.Tensor):
+    """`pred` (a BivariateGaussian or a GaussianMixture, [B, T, ...]) stretched about its mean by `scale` [T] per
+    future step: a Gaussian's sigmas times scale_t, a mixture as GaussianMixture.scaled (its covariance times
+    scale_t^2, its weights kept). The held-out spread scale of a model trained with `spread_holdout`."""
+    if isinstance(pred, GaussianMixture):
+        return pred.scaled(scale.expand(pred.weights.shape[0], -1))
+    return BivariateGaussian(pred.mean, pred.sigma * scale[:, None], pred.rho)

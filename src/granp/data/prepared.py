@@ -237,6 +237,17 @@ class SampleSet(torch.utils.data.Dataset):
             out["fut"] = torch.from_numpy(fut)
         return out
 
+    def subset(self, keep: np.ndarray, name: str) -> SampleSet:
+        """The samples where `keep` (a boolean mask over this set) holds, as a set of their own."""
+        s, idx = self.s, np.flatnonzero(keep)
+        ptr = s["nbr_ptr"]
+        count = ptr[idx + 1] - ptr[idx]
+        nbr = np.repeat(ptr[idx] - np.concatenate([[0], np.cumsum(count)[:-1]]), count) + np.arange(count.sum())
+        samples = {k: s[k][idx] for k in ("row", "frame", "lat", "lon")}
+        samples["nbr_ptr"] = np.concatenate([[0], np.cumsum(count)]).astype(ptr.dtype)
+        samples["nbr_row"], samples["nbr_cell"] = s["nbr_row"][nbr], s["nbr_cell"][nbr]
+        return SampleSet(self.frames, samples, self.proto, name, self.has_future)
+
     def collate(self, samples: list[dict]) -> dict[str, torch.Tensor]:
         """`collate_fn` for a plain DataLoader over this set: the samples' batch, neighbours padded and masked."""
         return self.batch(np.array([int(s["index"]) for s in samples]))

@@ -18,6 +18,8 @@ from typing import ClassVar
 import torch
 from torch import nn
 
+from granp.core.distributions import stretched
+
 
 class TrajectoryModel(nn.Module):
     Options: ClassVar[type]  # dataclass of the model's hyperparameters (defaults from its paper)
@@ -82,7 +84,16 @@ class TrajectoryModel(nn.Module):
 
     def predict(self, batch: dict):
         """The predicted distribution of the 5 s future: `.mean` [B, T, 2] (metres, travel frame),
-        `.nll(y)` and `.inside(y)` per sample and horizon (see granp.metrics.trajectory)."""
+        `.nll(y)` and `.inside(y)` per sample and horizon (see granp.metrics.trajectory): the model's
+        `forecast`, its spread stretched per future step by `spread_scale` where the model has one (a
+        buffer [T] of models trained with the training option `spread_holdout`, fitted after training on
+        the held-out slice of the training split: granp.training.spread_scale)."""
+        pred = self.forecast(batch)
+        scale = getattr(self, "spread_scale", None)
+        return pred if scale is None else stretched(pred, scale)
+
+    def forecast(self, batch: dict):
+        """What the network predicts for `batch`, as `predict` describes it, before any held-out spread scale."""
         raise NotImplementedError
 
     def evaluation_extras(self, protocol, seed: int):

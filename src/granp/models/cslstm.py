@@ -164,7 +164,7 @@ class GridLSTM(TrajectoryModel):
                 "pretrain": torch.tensor(float(pretrain))}  # fmt: skip
 
     @torch.no_grad()
-    def predict(self, batch: dict) -> GaussianMixture:
+    def forecast(self, batch: dict) -> GaussianMixture:
         enc = self.context(batch)
         lat_logits, lon_logits = self.decoder.classify(enc)
         comps = self.gaussian(self.decoder.decode_all(enc), batch)  # [B, 6, T, ...]

@@ -65,6 +65,6 @@ class ConstantVelocity(TrajectoryModel):
     def setup_training(self, train_split, seed: int) -> None:
         self.cov.copy_(residual_cov(train_split, seed=seed))
 
-    def predict(self, batch: dict) -> BivariateGaussian:
+    def forecast(self, batch: dict) -> BivariateGaussian:
         mean = cv_extrapolation(batch["hist"], self.fut_steps, self.dt)
         return BivariateGaussian.from_cov(mean, self.cov.expand(mean.shape[0], -1, -1, -1))

@@ -18,7 +18,7 @@ from dataclasses import dataclass
 
 import torch
 
-from granp.core.distributions import BivariateGaussian
+from granp.core.distributions import BivariateGaussian, GaussianMixture
 from granp.core.errors import GranpError
 from granp.losses.elbo import elbo_loss
 from granp.models.base import TrajectoryModel
@@ -285,7 +285,7 @@ class GRANP(TrajectoryModel):
         return attention[-1][:, :, :, 0]
 
     @torch.no_grad()
-    def predict(self, batch: dict, ctx: ContextRepresentation | None = None) -> BivariateGaussian:
+    def forecast(self, batch: dict) -> BivariateGaussian | GaussianMixture:
         """The decoder's Gaussian with z at the mean of q(z | context) (the stored context by default;
         with `context: scene`, the batch's own scene context)."""
         return self.predict_samples(batch, 0)[0]

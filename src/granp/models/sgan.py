@@ -230,7 +230,7 @@ class SGAN(TrajectoryModel):
         return torch.Generator(device=self.disp_mean.device).manual_seed(self.options.sample_seed)
 
     @torch.no_grad()
-    def predict(self, batch: dict) -> FittedGaussian:
+    def forecast(self, batch: dict) -> FittedGaussian:
         return self.fit_gaussian(self.sample(batch, self.options.eval_samples, self.generator()))
 
     def evaluation_extras(self, protocol, seed: int) -> SGANExtras:

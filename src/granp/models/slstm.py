@@ -74,5 +74,5 @@ class SLSTM(GridLSTM):
                 "pretrain": torch.tensor(float(pretrain))}  # fmt: skip
 
     @torch.no_grad()
-    def predict(self, batch: dict) -> BivariateGaussian:
+    def forecast(self, batch: dict) -> BivariateGaussian:
         return self(batch)

@@ -122,5 +122,5 @@ class SLSTMAR(TrajectoryModel):
         return {"loss": nll, "nll_nats": nll.detach(), "rmse_m": rmse.detach()}
 
     @torch.no_grad()
-    def predict(self, batch: dict) -> BivariateGaussian:
+    def forecast(self, batch: dict) -> BivariateGaussian:
         return self(batch)

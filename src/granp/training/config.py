@@ -65,6 +65,9 @@ class TrainConfig:
     # Exponential moving average of the weights (Lightning's EMAWeightAveraging), updated after every optimiser
     # step: validation, best.ckpt and evaluation use the average; None: off (the paper trains without one).
     ema_decay: float | None = None
+    # Share of each recording's training vehicles (the last to appear) held out of training; after training,
+    # the spread is stretched per future step to cover 0.95 of their samples (granp.training.spread_scale). 0: off.
+    spread_holdout: float = 0.0
     init: str | None = None  # checkpoint whose weights start the run (granp train --init; see training/init.py)
     # hardware: Lightning's Trainer options (also from a `trainer:` section; see TRAINER_KEYS)
     accelerator: str = "auto"
@@ -93,6 +96,7 @@ class TrainConfig:
             ("checkpoint_every_n_steps", self.checkpoint_every_n_steps >= 1, "at least 1"),
             ("grad_clip", self.grad_clip >= 0, "0 (off) or positive"),
             ("ema_decay", self.ema_decay is None or 0 < self.ema_decay < 1, "in (0, 1), or null (off)"),
+            ("spread_holdout", 0 <= self.spread_holdout <= 0.5, "in 0 (off) .. 0.5"),
             ("num_workers", self.num_workers >= 0, "0 or positive"),
         ):
             require(self, name, ok, need)
@@ -102,6 +106,10 @@ class TrainConfig:
         if not model_class(self.model).needs_training:
             raise GranpError(f"option 'model': '{self.model}' is not trained (granp evaluate --model {self.model} fits it "
                              "on the evaluated data's training split)")  # fmt: skip
+        if self.spread_holdout and not model_class(self.model).has_likelihood:
+            raise GranpError(
+                f"option 'spread_holdout': {self.model} predicts no likelihood whose spread could be scaled"
+            )
         # Resolve the model's options now, so the saved config lists every value used.
         self.options = asdict(model_options(self.model, self.options))
 

@@ -63,8 +63,13 @@ def init_stats(ckpt_path: str | Path, protocol: Protocol, data: str | Path) -> d
 
 
 def load_init_weights(module, ckpt_path: str | Path) -> None:
-    """Every parameter, buffer and extra state of the checkpoint into `module` (strict)."""
+    """Every parameter, buffer and extra state of the checkpoint into `module` (strict), except a held-out
+    spread scale (granp.training.spread_scale): that is the trained model's, refitted after this run if at all."""
+    state = read_checkpoint(ckpt_path)["state_dict"]
+    state.pop("model.spread_scale", None)
+    if "model.spread_scale" in module.state_dict():
+        state["model.spread_scale"] = module.state_dict()["model.spread_scale"]
     try:
-        module.load_state_dict(read_checkpoint(ckpt_path)["state_dict"])
+        module.load_state_dict(state)
     except (RuntimeError, KeyError, TypeError, ValueError) as exc:
         raise GranpError(f"{ckpt_path}: does not fit this model ({' '.join(str(exc).split())[:160]})") from None

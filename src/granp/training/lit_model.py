@@ -22,6 +22,8 @@ class LitModel(L.LightningModule):
         self.config = config
         options = model_options(config["model"], saved_options(config["model"], config["options"]))
         self.model = build_model(config["model"], options, stats, Protocol(**protocol))
+        if config.get("spread_holdout"):  # fitted after training (granp.training.spread_scale); ones until then
+            self.model.register_buffer("spread_scale", torch.ones(protocol["fut_steps"]))
         # Child modules, so they follow the model's device; their states are not saved in checkpoints.
         self.val_metrics = TrajectoryMetrics(protocol["rate_hz"])
         self.test_metrics = TrajectoryMetrics(protocol["rate_hz"])

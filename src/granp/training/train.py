@@ -23,6 +23,7 @@ from granp.training.finetune import init_stats, load_init_weights
 from granp.training.lit_gan import AdversarialLitModel
 from granp.training.lit_model import LitModel
 from granp.training.run_folder import BEST, CHECKPOINTS, LAST, check_new_run, check_resumable, mark_finished, write_run
+from granp.training.spread_scale import split_holdout, write_spread_scale
 
 
 def quiet_lightning() -> None:
@@ -100,6 +101,9 @@ def train(data: str | Path, out: str | Path, cfg: TrainConfig, resume: bool = Fa
         ) from None
     dm.batch_size = module.model.loader_batch_size(cfg.batch_size)
     dm.model = module.model  # the model says how its batches are served (scene context)
+    holdout = None
+    if cfg.spread_holdout:  # held out of everything training reads: samples, context sets, residual scales
+        dm.splits["train"], holdout = split_holdout(dm.splits["train"], cfg.spread_holdout)
     train_split = dm.splits["train"]
     if len(train_split) <= dm.batch_size:
         raise GranpError(f"{data}: {len(train_split)} training samples, need more than one batch of {dm.batch_size}")
@@ -149,5 +153,9 @@ def train(data: str | Path, out: str | Path, cfg: TrainConfig, resume: bool = Fa
         raise
     best = ckpt_dir / BEST
     if trainer.is_global_zero:
-        mark_finished(out, used(trainer, cfg, len(train_split), best))
+        done = used(trainer, cfg, len(train_split), best)
+        if holdout is not None and best.exists():
+            done["spread_scale"] = write_spread_scale(best, holdout)
+            done["holdout_samples"] = len(holdout)
+        mark_finished(out, done)
     return best if best.exists() else ckpt_dir / LAST
