@@ -103,8 +103,10 @@ def test_scene_context_as_inputs(tiny_prepared, tmp_path, capsys):
 def test_a_mixture_model_exports_its_parameters(kind, tiny_prepared, tmp_path, capsys):
     from granp.training.train import train
 
-    cfg = TrainConfig(model=kind, options=TINY_MODEL_OPTIONS[kind], max_steps=1, batch_size=32)
+    # With a held-out spread scale (training option spread_holdout): the file must carry it too.
+    cfg = TrainConfig(model=kind, options=TINY_MODEL_OPTIONS[kind], max_steps=1, batch_size=32, spread_holdout=0.2)
     ckpt = train(tiny_prepared, tmp_path / "run", cfg, progress=False)
+    assert (load_checkpoint(ckpt).model.spread_scale - 1).abs().min() > 100 * TOLERANCE
     out = tmp_path / f"{kind}.onnx"
     _export(ckpt, out, capsys)
     diff, names = _onnx_vs_torch(ckpt, out, tiny_prepared)
