@@ -185,6 +185,11 @@ def test_checkpoints_from_a_folder(bench, tiny_prepared, tmp_path):
     run_benchmark(tiny_prepared, ["slstm", "cv"], out, seeds=[0], ckpt_dir=str(ckpts), log=lambda *_: None)
     summary = read_benchmark(out)
     assert [r["model"] for r in summary["models"]] == ["slstm", "cv"] and not (out / "runs").exists()
+    # Their evaluations are kept: another call, with another list of models, evaluates none again.
+    lines = []
+    run_benchmark(tiny_prepared, ["cv", "slstm"], out, seeds=[0], ckpt_dir=str(ckpts), log=lines.append)
+    assert not [line for line in lines if "evaluating" in line], lines
+    assert [m["rmse_m"] for m in read_benchmark(out)["models"]] == [m["rmse_m"] for m in summary["models"]][::-1]
     assert summary["budget"] is None and summary["models"][0]["rmse_m_std"] is None  # one seed: no spread
     with pytest.raises(GranpError, match="checkpoint not found"):
         run_benchmark(tiny_prepared, ["sgan"], tmp_path / "x", ckpt_dir=str(ckpts), log=lambda *_: None)

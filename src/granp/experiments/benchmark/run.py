@@ -81,6 +81,8 @@ def _one_run(data, out: Path, name: str, seed: int, needs_training: bool, ckpt_d
     from granp.training.run_folder import run_info
 
     run_dir, info = None, {}
+    # Evaluations of runs not trained here are kept too, so that a later call (another --models) reuses them.
+    keep = out / "evaluations" / name / f"seed{seed}"
     if not needs_training:
         ckpt = None
     elif ckpt_dir is not None:
@@ -89,7 +91,9 @@ def _one_run(data, out: Path, name: str, seed: int, needs_training: bool, ckpt_d
         run_dir = out / "runs" / name / f"seed{seed}"
         ckpt = trained_checkpoint(data, run_dir, cfg, data_sha256, log)
         info = {"used": (run_info(run_dir) or {}).get("used"), "batch_size": cfg.batch_size}
-    ev = evaluations(name, data, ckpt, seed, run_dir, log)
+        keep = run_dir
+    keep.mkdir(parents=True, exist_ok=True)
+    ev = evaluations(name, data, ckpt, seed, keep, log)
     log(f"{name}, seed {seed}: {summary_line(ev['test'])}")
     common = {"seed": seed, "run": str(run_dir) if run_dir else None, "checkpoint": str(ckpt) if ckpt else None, **info}
     return {**common, "evaluation": ev["test"]}, {**common, "evaluation": ev["ego"]}
