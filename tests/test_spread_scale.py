@@ -87,7 +87,9 @@ def test_a_run_with_spread_holdout_ships_its_scale_and_evaluates_with_it(tiny_pr
     ones = evaluate("slstm", tiny_prepared, "val", ckpt=tmp_path / "ones.ckpt", calibrate="none")
     assert scaled["rmse_m"] == ones["rmse_m"] and scaled["nll_nats_m"] != ones["nll_nats_m"]
     # Fine-tuning from it starts from its weights, with a scale of its own to fit (none here).
-    tuned = TrainConfig(model="slstm", batch_size=32, options=TINY_MODEL_OPTIONS["slstm"], max_steps=1, init=str(shipped))
+    tuned = TrainConfig(
+        model="slstm", batch_size=32, options=TINY_MODEL_OPTIONS["slstm"], max_steps=1, init=str(shipped)
+    )
     assert "spread_scale" not in dict(load_checkpoint(train(tiny_prepared, tmp_path / "tuned", tuned,
                                                             progress=False)).model.named_buffers())  # fmt: skip
 
