@@ -26,7 +26,7 @@ import numpy as np
 import torch
 
 from granp.core.atomic import atomic_path
-from granp.core.distributions import CHI2_2DOF_95, BivariateGaussian, GaussianMixture
+from granp.core.distributions import BivariateGaussian, GaussianMixture
 from granp.core.errors import GranpError
 
 COVERAGE = 0.95
@@ -71,10 +71,8 @@ class _Regions:
         inside, n = 0.0, 0
         for pred, y, mean, threshold in self.parts:
             shrunk = mean + (y - mean) / scale[:, None]
-            if threshold is None:
-                hit = pred.mahalanobis2(shrunk) <= CHI2_2DOF_95
-            else:
-                hit = pred.log_prob(shrunk) >= threshold
+            # a Gaussian's region is exact (its own `inside`); a mixture's threshold is the one drawn in `add`
+            hit = pred.inside(shrunk) if threshold is None else pred.log_prob(shrunk) >= threshold
             inside, n = inside + hit.float().sum(0), n + len(y)
         return inside / n
 
