@@ -100,3 +100,18 @@ def test_spread_holdout_is_checked():
             TrainConfig(spread_holdout=value)
     with pytest.raises(GranpError, match="option 'spread_holdout': sgan predicts no likelihood"):
         TrainConfig(model="sgan", spread_holdout=0.1)
+
+
+def test_granp_trains_with_a_held_out_spread_scale_by_default(tiny_prepared, tmp_path):
+    from granp.cli import main
+    from granp.experiments.benchmark.plan import model_config
+
+    # `granp train`, `granp benchmark` and `granp sweep` read GRANP's packaged config; the paper's variant has none.
+    assert model_config("granp", 0, {"max_steps": 1})[0].spread_holdout == 0.15
+    assert model_config("granp-paper", 0, {"max_steps": 1})[0].spread_holdout == 0.0
+    out = tmp_path / "run"
+    assert main(["train", "--data", str(tiny_prepared), "--out", str(out), "--max-steps", "1", "--quiet"]) == 0
+    used = json.loads((out / "run.json").read_text())["used"]
+    assert len(used["spread_scale"]) == 25 and used["holdout_samples"] > 0
+    model = load_checkpoint(out / "checkpoints" / "best.ckpt").model
+    assert torch.allclose(model.spread_scale, torch.tensor(used["spread_scale"]), atol=1e-4)

@@ -3,12 +3,13 @@
 from __future__ import annotations
 
 import json
+from dataclasses import replace
 from pathlib import Path
 
 from granp.core.atomic import atomic_path
 from granp.core.errors import GranpError
 from granp.metrics.trajectory import HORIZONS_S
-from granp.training.config import TrainConfig
+from granp.training.config import TrainConfig, packaged_config
 
 
 def run_name(hidden: int, heads: int) -> str:
@@ -42,7 +43,9 @@ def run_sweep(data: str | Path, hidden: list[int], heads: list[int], out: str | 
     for h, k in bar(combinations, "sweep", "run", progress):
         run = out / "runs" / run_name(h, k)
         result_path = run / "eval_test.json"
-        cfg = TrainConfig(seed=seed, options={"hidden": h, "heads": k}, **budget, **trainer)
+        # GRANP as `granp train` trains it (its packaged config), at this grid point
+        cfg = TrainConfig.load(packaged_config("granp"), options={"hidden": h, "heads": k}, seed=seed, **trainer)
+        cfg = replace(cfg, **budget)
         # A finished run is reused only with the same options, budget, seed and data (else refused).
         best = finished_checkpoint(run, cfg, data_sha256)
         if best is None:
