@@ -68,8 +68,8 @@ def test_config_lookup_budget_and_overrides(tiny_configs, monkeypatch, tmp_path)
     )
     monkeypatch.setenv(CONFIG_ENV, str(tiny_configs))
     assert model_config("slstm", 0, BUDGET)[1] == tiny_configs / "slstm.yaml"
-    cfg, path = model_config("granp", 0, BUDGET)  # no file: TrainConfig's defaults
-    assert path is None and cfg.model == "granp"
+    cfg, path = model_config("granp", 0, BUDGET)  # not in that folder: the packaged file
+    assert path.parent.name == "configs" and path.name == "granp.yaml" and cfg.spread_holdout == 0.15
     bad = tmp_path / "wrong"
     bad.mkdir()
     (bad / "sgan.yaml").write_text(yaml.safe_dump({"model": "slstm"}))
