@@ -115,3 +115,19 @@ def test_granp_trains_with_a_held_out_spread_scale_by_default(tiny_prepared, tmp
     assert len(used["spread_scale"]) == 25 and used["holdout_samples"] > 0
     model = load_checkpoint(out / "checkpoints" / "best.ckpt").model
     assert torch.allclose(model.spread_scale, torch.tensor(used["spread_scale"]), atol=1e-4)
+
+
+def test_same_seed_same_weights_and_scale(tiny_prepared, tmp_path):
+    # GRANP with scene context, its mixture and a held-out scale, trained twice: identical to the bit.
+    options = {**TINY_MODEL_OPTIONS["granp"], "modes": 3}
+    runs = []
+    for name in ("a", "b"):
+        cfg = TrainConfig(batch_size=32, options=options, max_steps=6, val_every_n_samples=64, spread_holdout=0.2)
+        state = torch.load(train(tiny_prepared, tmp_path / name, cfg, progress=False), weights_only=True)["state_dict"]
+        runs.append((state, json.loads((tmp_path / name / "run.json").read_text())["used"]))
+    (a, used_a), (b, used_b) = runs
+    assert a.keys() == b.keys()
+    for k in a:  # weights and buffers; the context source's extra state (scene context: nothing stored)
+        same = torch.equal(a[k], b[k]) if torch.is_tensor(a[k]) else repr(a[k]) == repr(b[k])
+        assert same, k
+    assert used_a == used_b and used_a["best_step"] > 0
