@@ -152,3 +152,15 @@ def test_bad_paths_are_one_line_and_write_nothing(tiny_run, tmp_path, capsys):
         err = capsys.readouterr().err.strip().splitlines()
         assert len(err) == 1 and message in err[0], err
     assert list(tmp_path.iterdir()) == []
+
+
+def test_the_export_check_allows_float32_rounding_that_grows_with_the_value():
+    from granp.serving.export import ATOL, compare
+
+    far, near = np.array([58.1], dtype=np.float32), np.array([1.0], dtype=np.float32)
+    diff, excess = compare([far + 1.2e-4], [far])  # a mean 58 m ahead, 2e-6 of it apart: accepted
+    assert diff == pytest.approx(1.2e-4, rel=0.05) and excess <= ATOL
+    diff, excess = compare([near + 1.2e-4], [near])  # the same difference 1 m ahead: refused
+    assert excess > ATOL
+    with pytest.raises(ValueError):  # every output is compared, none silently dropped
+        compare([far], [far, near])

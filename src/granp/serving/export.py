@@ -154,10 +154,11 @@ def export_onnx(ckpt: str | Path, out: str | Path) -> dict:
         proto.metadata_props.add(key=key, value=value)
     with atomic_path(out) as tmp:
         onnx.save(proto, tmp)
-        diff = max_difference(tmp, net, check, names, onnxruntime)
-        if not diff <= 1e-4:
+        diff, excess = max_difference(tmp, net, check, names, onnxruntime)
+        if not excess <= ATOL:
             raise GranpError(
-                f"{ckpt}: the ONNX model differs from PyTorch by {diff:.2g} on a check batch; nothing written"
+                f"{ckpt}: the ONNX model differs from PyTorch by {diff:.2g} on a check batch (more than "
+                f"{ATOL:g} + {RTOL:g} x |value|); nothing written"
             )
     return {"out": str(out), "model": kind, "inputs": names, "outputs": list(outputs), "max_abs_diff": diff}
 
@@ -182,13 +183,27 @@ def _translations() -> dict:
     return {torch.ops.aten._softmax.default: softmax, torch.ops.aten.softmax.int: softmax_int}
 
 
-def max_difference(path, net, batch: dict, names: list[str], onnxruntime) -> float:
-    """Largest |onnxruntime - PyTorch| over the outputs on `batch`."""
-    import numpy as np
+# How far onnxruntime may be from PyTorch: float32 through other kernels rounds each operation at about
+# 1e-7 of its value, and positions of up to 200 m pass through dozens of them, so a mean 60 m ahead may
+# differ by 1e-4 m; a fixed bound alone would refuse sound files whose targets travel far.
+ATOL, RTOL = 1e-4, 1e-5
+
+
+def max_difference(path, net, batch: dict, names: list[str], onnxruntime) -> tuple[float, float]:
+    """Largest |onnxruntime - PyTorch| over the outputs on `batch`, and the largest of |onnxruntime - PyTorch|
+    less RTOL x |PyTorch| (what ATOL bounds)."""
     import torch
 
     session = onnxruntime.InferenceSession(str(path), providers=["CPUExecutionProvider"])
     got = session.run(None, {n: batch[n].numpy() for n in names})
     with torch.no_grad():
         want = net(*(batch[n] for n in names))
-    return float(max(np.abs(g - w.numpy()).max() for g, w in zip(got, want)))
+    return compare(got, [w.numpy() for w in want])
+
+
+def compare(got: list, want: list) -> tuple[float, float]:
+    """Over pairs of arrays: the largest |got - want|, and the largest |got - want| - RTOL x |want|."""
+    import numpy as np
+
+    diff = float(max(np.abs(g - w).max() for g, w in zip(got, want, strict=True)))
+    return diff, float(max((np.abs(g - w) - RTOL * np.abs(w)).max() for g, w in zip(got, want, strict=True)))
