@@ -3,13 +3,12 @@
 from __future__ import annotations
 
 import json
-from dataclasses import replace
 from pathlib import Path
 
 from granp.core.atomic import atomic_path
 from granp.core.errors import GranpError
 from granp.metrics.trajectory import HORIZONS_S
-from granp.training.config import TrainConfig, packaged_config
+from granp.training.config import TrainConfig
 
 
 def run_name(hidden: int, heads: int) -> str:
@@ -25,6 +24,7 @@ def run_sweep(data: str | Path, hidden: list[int], heads: list[int], out: str | 
     from granp.core.progress import bar
     from granp.data.prepared import PreparedData
     from granp.evaluation.evaluate import evaluate, summary_line, write_json
+    from granp.experiments.benchmark.plan import model_config
     from granp.training.budget import full_budget
     from granp.training.run_folder import finished_checkpoint, resume_checkpoint
     from granp.training.train import check_hardware, train
@@ -43,9 +43,8 @@ def run_sweep(data: str | Path, hidden: list[int], heads: list[int], out: str | 
     for h, k in bar(combinations, "sweep", "run", progress):
         run = out / "runs" / run_name(h, k)
         result_path = run / "eval_test.json"
-        # GRANP as `granp train` trains it (its packaged config), at this grid point
-        cfg = TrainConfig.load(packaged_config("granp"), options={"hidden": h, "heads": k}, seed=seed, **trainer)
-        cfg = replace(cfg, **budget)
+        # GRANP as `granp benchmark` trains it (its packaged config), at this grid point
+        cfg = model_config("granp", seed, budget, trainer=trainer, overrides={"options": {"hidden": h, "heads": k}})[0]
         # A finished run is reused only with the same options, budget, seed and data (else refused).
         best = finished_checkpoint(run, cfg, data_sha256)
         if best is None:
