@@ -31,23 +31,32 @@ class GATLayer(nn.Module):
     def forward(self, h: torch.Tensor, adj: torch.Tensor, first_only: bool = False, bias: torch.Tensor | None = None):
         """h [G, V, in], adj [G, V, V] -> (h' [G, V', out] before activation, alpha [G, heads, V', V]).
 
-        With `first_only`, only node 0 (the target) is updated: V' = 1. `bias`: edge_bias(adj),
-        when the caller shares it between layers.
+        With `first_only`, only node 0 (the target) is updated: V' = 1. `bias`: edge_bias(adj) transposed
+        ([G, source j, receiver i]), when the caller shares it between layers.
         """
-        bias = edge_bias(adj) if bias is None else bias
-        u_dst = torch.einsum("kdf,kd->fk", self.weight, self.a_dst)  # a_dst^T W^k as a projection of h
-        u_src = torch.einsum("kdf,kd->fk", self.weight, self.a_src)
-        hq, bq = (h[:, :1], bias[:, :1]) if first_only else (h, bias)
-        # Laid out [G, V (source j), K, V' (receiver i)]: the softmax runs over dim 1, not the last (a few
-        # nodes wide, where PyTorch's CPU softmax costs about three times as much), and mixing is one bmm.
-        e = (h @ u_src)[..., None] + (hq @ u_dst).transpose(1, 2)[:, None]
-        logits = F.leaky_relu(e, self.negative_slope) + bq.transpose(1, 2)[:, :, None]
+        bias = edge_bias(adj.transpose(1, 2)) if bias is None else bias
+        # a_src^T W^k and a_dst^T W^k as projections of h, both in one product: [G, V, 2 K]
+        u = torch.einsum("kdf,skd->fsk", self.weight, torch.stack([self.a_src, self.a_dst])).flatten(1)
+        s = h @ u
+        bq = bias[:, :, :1] if first_only else bias
+        g, n, _ = h.shape
+        k, v = self.heads, bq.shape[2]
+        # Laid out [G, V (source j), K * V' (head, receiver i)]: the softmax runs over dim 1, not the last (a few
+        # nodes wide, where PyTorch's CPU softmax costs about three times as much). Every operand is first
+        # copied to that layout (expand and reshape, repeat), because a broadcast over a dimension a
+        # few wide inside the layout costs several times a plain elementwise pass.
+        src, dst = s[..., :k], s[:, :v, k:]
+        e = src[..., None].expand(g, n, k, v).reshape(g, n, k * v) + dst.transpose(1, 2).reshape(g, 1, k * v)
+        logits = F.leaky_relu(e, self.negative_slope).add_(bq.repeat(1, 1, k))
+        alpha = torch.softmax(logits.view(g, n, k, v), dim=1)
         # A node with no edge at all (absent at this step) receives no message.
-        alpha = torch.softmax(logits, dim=1) * (bq > NO_EDGE).any(-1)[:, None, None]
-        g, n, k, v = alpha.shape
-        mixed = h.transpose(1, 2) @ alpha.view(g, n, k * v)  # [G, in, K * V']: h not copied per head
+        alpha = alpha * ((bq > NO_EDGE).any(1).repeat(1, k).view(g, 1, k, v))
+        # [G, V' * K, V] @ [G, V, in]: h is not copied per head, and the product comes out [G, V', K, in], the
+        # order the heads' stacked weights read (h^T @ alpha, a batched product of a transposed operand, takes
+        # several times as long on the CPU and its output needs a permuted copy).
+        att = alpha.view(g, n, k).transpose(1, 2) if v == 1 else alpha.permute(0, 3, 2, 1).reshape(g, v * k, n)
         w = self.weight.permute(0, 2, 1).reshape(k * self.in_dim, self.out_dim) / k
-        out = mixed.view(g, self.in_dim, k, v).permute(0, 3, 2, 1).reshape(g * v, k * self.in_dim) @ w
+        out = (att @ h).view(g * v, k * self.in_dim) @ w
         return out.view(g, v, self.out_dim), alpha.permute(0, 2, 3, 1)
 
 
@@ -78,7 +87,7 @@ class GraphEncoder(nn.Module):
 
     def forward(self, h: torch.Tensor, adj: torch.Tensor):
         """h [G, V, in], adj [G, V, V] -> (target features [G, hidden], [alpha of each layer])."""
-        bias = edge_bias(adj)
+        bias = edge_bias(adj.transpose(1, 2))
         h1, a1 = self.layers[0](h, adj, bias=bias)
         h2, a2 = self.layers[1](torch.relu(h1), adj, first_only=True, bias=bias)
         return torch.relu(h2[:, 0]), [a1, a2]

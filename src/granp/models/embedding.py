@@ -44,7 +44,9 @@ class RecurrentGraphEmbedding(nn.Module):
                     v = int(counts[group].max()) + 1
                     target[group] = self._gat(nodes[group, :v], adj[group, :, :v, :v])[0]
         seq, _ = self.lstm(torch.cat([target, hist], dim=-1))  # [B, T, hidden]
-        out = self.time_mlp(seq.transpose(1, 2)).transpose(1, 2)  # [B, T_future, hidden]
+        # [B, T_future, hidden], laid out as read: the decoder and the scene attention read every target's
+        # steps, and a transposed H makes each of their products slower than this one copy.
+        out = self.time_mlp(seq.transpose(1, 2)).transpose(1, 2).contiguous()
         if return_attention:
             return out, attention
         return out

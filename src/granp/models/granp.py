@@ -30,7 +30,7 @@ from granp.models.granp_compat import upgrade_state
 from granp.models.granp_evaluation import ZSampleNLL, split_average
 from granp.models.granp_options import ABLATIONS, GranpOptions
 from granp.models.latent_path import LatentPath
-from granp.models.scene_context import SceneAttention, SceneLatent, WindowEncoder, offset_features
+from granp.models.scene_context import SceneAttention, SceneLatent, WindowEncoder, offset_features, rbf_basis
 
 
 @dataclass
@@ -85,6 +85,10 @@ class GRANP(TrajectoryModel):
             if o.residuals_to == "latent":
                 self.latent_window_encoder = WindowEncoder(hist_steps, fut_steps, hidden)
             self.scene_attention = SceneAttention(hidden, heads)
+            # Not persistent: derived from the options, so checkpoints stay as they are.
+            select, shift = rbf_basis(o.scene_range_m, o.scene_window_s)
+            self.register_buffer("offset_select", select, persistent=False)
+            self.register_buffer("offset_shift", shift, persistent=False)
             self.scene_latent = SceneLatent(hidden, o.z_sigma_min)
         if o.modes == 1:
             self.decoder = GaussianDecoder(hidden, o.sigma_floor, spread_from=o.spread_from)
@@ -244,7 +248,7 @@ class GRANP(TrajectoryModel):
         valid = rep.valid[scene] & (d[..., 0].abs() <= o.scene_range_m)
         if o.deterministic_window_s is not None:
             valid = valid & (d[..., 2] >= -o.deterministic_window_s - 1e-3)  # d_k is a multiple of dt: no rounding
-        feats = offset_features(d, same, o.scene_range_m, o.scene_window_s)
+        feats = offset_features(d, same, (self.offset_select, self.offset_shift))
         # .get: a traced batch (granp export) has no scene_slot, and the attention then gathers per target
         r = self.scene_attention(h.mean(1), rep.e, rep.valid, scene, feats, valid, batch.get("scene_slot"))
         return r[:, None]

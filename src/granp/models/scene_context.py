@@ -32,20 +32,27 @@ LON_CENTRES = 13
 TIME_CENTRES = 4
 
 
-def offset_features(d: torch.Tensor, same: torch.Tensor, range_m: float, window_s: float) -> torch.Tensor:
-    """d [..., 3] (d_lon m, d_lat m, d_t s <= 0), same [...] -> features [..., F]."""
+def offset_features(d: torch.Tensor, same: torch.Tensor, basis: tuple[torch.Tensor, torch.Tensor]) -> torch.Tensor:
+    """d [..., 3] (d_lon m, d_lat m, d_t s <= 0), same [...], basis the (select, shift) of rbf_basis -> features [..., F]."""
+    select, shift = basis
+    # The exponent is capped at 80 (exp(-80) ~ 2e-35, still a normal float32): far windows would otherwise
+    # give denormals, which make exp and everything after it several times slower on a CPU.
+    rbf = torch.addmm(shift, d.reshape(-1, 3), select).square_().clamp_max_(80.0).neg_().exp_().view(*d.shape[:-1], -1)
+    return torch.cat([rbf, same[..., None].to(d.dtype)], -1)
+
+
+def rbf_basis(range_m: float, window_s: float) -> tuple[torch.Tensor, torch.Tensor]:
+    """exp(-0.5 ((x - c) / w)^2) of every RBF at once is exp(-(x s - c s)^2) (s = sqrt(0.5) / w), and x s - c s
+    for all RBFs is one product of d with `select` [3, RBFs] (each column one coordinate's s) plus `shift`
+    [RBFs]. The model keeps both (buffers): built per call, their dozen small tensors cost a fifth of the
+    features' time."""
     lon_w, t_w = 2 * range_m / (LON_CENTRES - 1), window_s / (TIME_CENTRES - 1)
     centres = (torch.linspace(-range_m, range_m, LON_CENTRES), torch.tensor(LAT_CENTRES_M),
                torch.linspace(-window_s, 0.0, TIME_CENTRES))  # fmt: skip
     widths = (lon_w, LAT_WIDTH_M, t_w)
-    # exp(-0.5 ((x - c) / w)^2) of every RBF at once: x * s - c * s (s = sqrt(0.5) / w) for all RBFs is one
-    # product of d with a [3, RBFs] matrix (each column one coordinate's s), then squared and exp'd in place.
-    # The exponent is capped at 80 (exp(-80) ~ 2e-35, still a normal float32): far windows would otherwise
-    # give denormals, which make exp and everything after it several times slower on a CPU.
-    select = torch.block_diag(*[torch.full((1, len(c)), math.sqrt(0.5) / w) for c, w in zip(centres, widths)]).to(d)
-    shift = -torch.cat([c * (math.sqrt(0.5) / w) for c, w in zip(centres, widths)]).to(d)
-    rbf = torch.addmm(shift, d.reshape(-1, 3), select).square_().clamp_max_(80.0).neg_().exp_().view(*d.shape[:-1], -1)
-    return torch.cat([rbf, same[..., None].to(d.dtype)], -1)
+    select = torch.block_diag(*[torch.full((1, len(c)), math.sqrt(0.5) / w) for c, w in zip(centres, widths)])
+    shift = -torch.cat([c * (math.sqrt(0.5) / w) for c, w in zip(centres, widths)])
+    return select, shift
 
 
 N_OFFSET_FEATURES = LON_CENTRES + len(LAT_CENTRES_M) + TIME_CENTRES + 1
