@@ -1,6 +1,6 @@
 """Inference throughput of an exported model: onnxruntime against PyTorch on this CPU.
 
-    python benchmarks/bench_export.py [--ckpt CKPT] [--data PREPARED] [--batches 1,64,512] [--threads 1]
+    python benchmarks/bench_export.py [--ckpt CKPT] [--data PREPARED] [--batches 1,64,512] [--threads 1] [--scene]
 
 Exports CKPT (default the shipped scene-context checkpoint) with `granp export` into a
 temporary folder, then times the same batches through PyTorch (`model.predict`, no
@@ -15,7 +15,10 @@ graph cannot make). So "onnx" is what a deployment runs, granp.serving.onnx_runt
 the caller's side (by neighbour count, or whole scenes where its cost estimate says cheaper), one
 onnxruntime call per group on its own denormal-flushing threads (with --threads above 1 the groups
 run side by side, one thread each); "onnx 1-call" is one plain session call on the whole padded
-batch and "torch padded" PyTorch on that same padded computation.
+batch and "torch padded" PyTorch on that same padded computation. --scene (scene context) adds the latency of
+one dense scene: the largest among the first 4 096 test targets, at most 30 of its targets, through
+`model.predict` and through OnnxPredictor (which with --threads 2 splits a scene of 12 or more targets over
+both threads).
 """
 
 from __future__ import annotations
@@ -56,11 +59,42 @@ def median_s(fns: list, repeats: int) -> list[float]:
     return [statistics.median(spent) for spent in times]
 
 
+def blocks_median_s(fns: list, blocks: int = 4, calls: int = 50) -> list[float]:
+    """Median seconds of each of `fns`, timed in blocks of `calls` in turn with a pause between blocks. Not call by
+    call: after a PyTorch call its OpenMP threads spin on the other core for a while, and onnxruntime's groups,
+    run side by side, would be timed against them."""
+    times = [[] for _ in fns]
+    for _ in range(blocks):
+        for fn, spent in zip(fns, times):
+            time.sleep(0.5)
+            fn()
+            for _ in range(calls):
+                t0 = time.perf_counter()
+                fn()
+                spent.append(time.perf_counter() - t0)
+    return [statistics.median(spent) for spent in times]
+
+
 def batches(model, protocol, sizes: list[int], data: str | None) -> dict[int, dict]:
     if data is None:
         return {b: example_batch(protocol, {"B": b, "N": 8, "S": math.ceil(b / 5), "M": 32}, seed=b) for b in sizes}
     test = model.prediction_set(PreparedData(data).split("test"))
     return {b: next(iter(model.make_loader(test, b, training=False))) for b in sizes}
+
+
+def dense_scene(model, data: str, limit: int = 30) -> dict:
+    """The largest scene among the first 4 096 test targets (bench_model.py's "largest scene"), at most
+    `limit` of its targets, with its context, as one batch."""
+    split = PreparedData(data).split("test")
+    sets, seen, best = model.prediction_set(split), 0, None
+    for b in model.make_loader(split, 512, training=False):
+        for s in torch.unique(b["scene"]):
+            idx = b["index"][b["scene"] == s].numpy()
+            best = idx if best is None or len(idx) > len(best) else best
+        seen += len(b["fut"])
+        if seen >= 4096:
+            break
+    return sets[best[:limit]]
 
 
 def main() -> None:
@@ -70,6 +104,7 @@ def main() -> None:
     ap.add_argument("--batches", default="1,64,512")
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--repeats", type=int, default=30)
+    ap.add_argument("--scene", action="store_true", help="also one dense scene's latency (scene context, needs --data)")
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
     module = load_checkpoint(args.ckpt)
@@ -101,6 +136,13 @@ def main() -> None:
                 )
         print(f"{n:>6} {t_torch * 1e3:>9.2f} {t_padded * 1e3:>10.2f} {t_onnx * 1e3:>8.2f} {t_call * 1e3:>10.2f} "
               f"{n / t_torch:>9.0f} {n / t_onnx:>8.0f} {t_torch / t_onnx:>9.2f}x {t_padded / t_call:>12.2f}x {diff:>9.1e}")  # fmt: skip
+    if args.scene and args.data and getattr(model, "scene", False):
+        one = dense_scene(model, args.data)
+        feed = {k: one[k].numpy() for k in names}
+        with torch.no_grad():
+            t_torch, t_onnx = blocks_median_s([lambda: model.predict(one), lambda: predictor(feed)])
+        print(f"one scene, {len(one['fut'])} targets and {int(one['ctx_mask'].sum())} context windows: torch "
+              f"{t_torch * 1e3:.2f} ms, onnx {t_onnx * 1e3:.2f} ms (median of 200 each)")  # fmt: skip
 
 
 if __name__ == "__main__":

@@ -95,6 +95,27 @@ def test_scene_context_as_inputs(tiny_prepared, tmp_path, capsys):
     diff, slots = _grouped_vs_torch(SHIPPED, out, tiny_prepared)
     assert diff <= TOLERANCE
     assert len(slots) in (4, OnnxPredictor.SCENE_GROUPS) and min(slots) < max(slots), slots
+    # One dense scene with two threads: split in two calls run side by side, where each gets SIDE_BY_SIDE_MIN
+    # targets (the tiny set's scenes hold 8: the rule at 4 per call).
+    model = load_checkpoint(SHIPPED).model
+    test = model.prediction_set(PreparedData(tiny_prepared).split("test"))
+    batch = next(iter(model.make_loader(test, 300, training=False)))
+    scene = int(torch.bincount(batch["scene"]).argmax())
+    rows = batch["index"][batch["scene"] == scene].numpy()
+    assert len(rows) >= 8
+    for n, calls in ((8, 2), (7, 1)):
+        one = test[rows[:n]]
+        predictor, made = OnnxPredictor(out, threads=2), []
+        predictor.SIDE_BY_SIDE_MIN = 4
+        run = predictor.session.run
+        predictor.session = type(
+            "Recorder", (), {"run": lambda self, o, f, made=made, run=run: made.append(len(f["hist"])) or run(o, f)}
+        )()
+        got = predictor({k: one[k].numpy() for k in predictor.names})
+        with torch.no_grad():
+            want = output_values(model.predict(one))
+        assert len(made) == calls and sum(made) == n, made
+        assert max(float(np.abs(got[k] - w.numpy()).max()) for k, w in zip(got, want, strict=True)) <= TOLERANCE
 
 
 # PiP stands for CS-LSTM's family here: it is a GridLSTM with CS-LSTM's encoder, social pooling and

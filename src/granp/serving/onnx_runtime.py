@@ -21,7 +21,8 @@ def session(path, threads: int = 1):
 
 class OnnxPredictor:
     """Runs an exported file on a prepared batch grouped as eager GRANP groups its GAT: targets sorted by
-    neighbour count in groups (as many as RecurrentGraphEmbedding makes), one onnxruntime call per group with
+    neighbour count in groups (as many as RecurrentGraphEmbedding makes, and one per thread where each gets
+    SIDE_BY_SIDE_MIN targets), one onnxruntime call per group with
     the neighbour slots cut to the group's own largest count and, with scene context, only the group's scenes
     and their used window slots (or, where a cost estimate says it is cheaper, whole scenes in SCENE_GROUPS
     groups: a scene split over groups has its windows encoded in each); the outputs are put back in the batch's order (each target's prediction does
@@ -34,7 +35,7 @@ class OnnxPredictor:
     def __init__(self, path, threads: int = 1):
         # Threads go to running groups side by side (one intra-op thread each, onnxruntime releases the GIL):
         # measured faster than splitting each group's small operators over the threads.
-        self.session = session(path, 1)
+        self.session, self.threads = session(path, 1), threads
         self.names = [i.name for i in self.session.get_inputs()]
         self.outputs = [o.name for o in self.session.get_outputs()]
         # The calls run on the predictor's own threads (one pool for its life), which flush denormals: the
@@ -50,7 +51,11 @@ class OnnxPredictor:
 
         feed = {n: np.asarray(batch[n]) for n in self.names}
         counts = feed["nbr_mask"].sum(1)
-        groups = max(1, min(GAT_GROUPS, len(counts) // GAT_GROUP_MIN))
+        # As many groups as the eager GAT makes, and at least one per thread where each holds SIDE_BY_SIDE_MIN
+        # targets: a dense scene then runs on every thread (its windows encoded in each group).
+        groups = max(
+            1, min(GAT_GROUPS, len(counts) // GAT_GROUP_MIN), min(self.threads, len(counts) // self.SIDE_BY_SIDE_MIN)
+        )
         split = np.array_split(np.argsort(counts, kind="stable"), groups)
         if "scene" in feed and groups > 1:  # a scene split over groups has its windows encoded in each
             by_scene = self._scene_groups(counts, feed["scene"], len(feed["ctx_mask"]), self.SCENE_GROUPS)
@@ -70,6 +75,9 @@ class OnnxPredictor:
     # squared node count of the group, per window encoded, per target and window slot of the group.
     COST = {"node2": 0.68, "window": 1.94, "slot": 1.23}
     SCENE_GROUPS = 6
+    # Targets per group at least for a batch to be split over the threads (one scene of 144 windows, shipped
+    # checkpoint's size, 2 threads: 8 targets take as long split as not, 12 are 11 % faster split, 30 are 27 %).
+    SIDE_BY_SIDE_MIN = 6
 
     @staticmethod
     def _scene_groups(counts, scene, scenes: int, k: int) -> list:
@@ -85,15 +93,17 @@ class OnnxPredictor:
         return np.split(order, cuts[cuts < len(counts)])
 
     def _cost(self, split: list, counts, scene, windows) -> float:
+        """The estimated time of `split` on the predictor's threads: the groups' summed cost spread over them,
+        or the dearest group where it alone takes longer (one thread: the sum)."""
         import numpy as np
 
-        cost = 0.0
+        costs = []
         for group in split:
             used = windows[np.unique(scene[group])]
             v = int(counts[group].max()) + 1
-            cost += self.COST["node2"] * len(group) * v * v + self.COST["window"] * used.sum()
-            cost += self.COST["slot"] * len(group) * used.max()
-        return cost
+            cost = self.COST["node2"] * len(group) * v * v + self.COST["window"] * used.sum()
+            costs.append(cost + self.COST["slot"] * len(group) * used.max())
+        return max(sum(costs) / self.threads, max(costs))
 
     def _run(self, feed: dict, group):
         import numpy as np
