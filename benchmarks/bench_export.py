@@ -16,7 +16,7 @@ the caller's side (by neighbour count, or whole scenes where its cost estimate s
 onnxruntime call per group on its own denormal-flushing threads (with --threads above 1 the groups
 run side by side, one thread each); "onnx 1-call" is one plain session call on the whole padded
 batch and "torch padded" PyTorch on that same padded computation. --scene (scene context) adds the latency of
-one dense scene: the largest among the first 4 096 test targets, at most 30 of its targets, through
+one dense scene: the test split's largest, at most 30 of its targets, through
 `model.predict` and through OnnxPredictor (which with --threads 2 splits a scene of 12 or more targets over
 both threads).
 """
@@ -83,17 +83,13 @@ def batches(model, protocol, sizes: list[int], data: str | None) -> dict[int, di
 
 
 def dense_scene(model, data: str, limit: int = 30) -> dict:
-    """The largest scene among the first 4 096 test targets (bench_model.py's "largest scene"), at most
-    `limit` of its targets, with its context, as one batch."""
+    """The test split's largest scene, at most `limit` of its targets, with its context, as one batch."""
     split = PreparedData(data).split("test")
-    sets, seen, best = model.prediction_set(split), 0, None
+    sets, best = model.prediction_set(split), None
     for b in model.make_loader(split, 512, training=False):
         for s in torch.unique(b["scene"]):
             idx = b["index"][b["scene"] == s].numpy()
             best = idx if best is None or len(idx) > len(best) else best
-        seen += len(b["fut"])
-        if seen >= 4096:
-            break
     return sets[best[:limit]]
 
 
