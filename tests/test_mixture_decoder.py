@@ -74,6 +74,21 @@ def test_scaling_stretches_about_the_mean_and_keeps_it_a_density():
     torch.testing.assert_close(big.nll(y), g.nll(back) + 2 * np.log(2.0))
 
 
+def test_scaling_a_mode_point_mixture_keeps_its_point():
+    """CS-LSTM's mixtures predict their most probable component's mean: a spread scale must not move it."""
+    g = _mixture()
+    mode = GaussianMixture(g.weights, g.components, point="mode")
+    s = torch.rand(4, 5) + 1.0
+    big = mode.scaled(s)
+    torch.testing.assert_close(big.mean, mode.mean)
+    torch.testing.assert_close(big.cov, s[..., None, None] ** 2 * mode.cov)
+    torch.testing.assert_close(big.weights, mode.weights)
+    p = mode.mean
+    torch.testing.assert_close(big.mixture_mean, p + s[..., None] * (mode.mixture_mean - p))
+    y = torch.randn(4, 5, 2) * 3
+    torch.testing.assert_close(big.nll(y), mode.nll(p + (y - p) / s[..., None]) + 2 * torch.log(s))
+
+
 def _model(data, **kw):
     opts = GranpOptions(hidden=16, heads=2, eval_context_size=20, z_samples=2, **{"context": "paper", **kw})
     model = build_model("granp", opts, data.stats, data.protocol)

@@ -129,10 +129,12 @@ class GaussianMixture:
         return self.moment_matched().mahalanobis2(y)
 
     def scaled(self, scale: torch.Tensor) -> GaussianMixture:
-        """The mixture stretched by `scale` [B, T] about its mean (X' = m + scale (X - m)): every component's
-        mean moves away from m and its sigma grows by the factor, so the mixture's covariance grows by
-        scale^2 and its weights stay; online calibration's scale on a mixture."""
-        c, m, s = self.components, self.mixture_mean[:, None], scale[:, None]
+        """The mixture stretched by `scale` [B, T] about its point prediction p (`mean`; X' = p + scale (X - p)):
+        every component's mean moves away from p and its sigma grows by the factor, so the mixture's
+        covariance grows by scale^2 and its weights and its point prediction stay (a spread calibration
+        leaves the forecast, and its RMSE, as they are; with point "mode" the mixture's own mean moves to
+        p + scale (m - p)); online calibration's scale on a mixture, and the held-out spread scale."""
+        c, m, s = self.components, self.mean[:, None], scale[:, None]
         mean = m + s[..., None] * (c.mean - m)
         return GaussianMixture(self.weights, BivariateGaussian(mean, c.sigma * s[..., None], c.rho),
                                self.hdr_samples, self.seed, self.point)  # fmt: skip

@@ -252,8 +252,10 @@ class Predictor:
         mean, cov = mm.mean, mm.cov
         if calibration is not None:
             calibrated = self._calibrated(f, rows, frame, rec.frame_rate, cov, calibration)
-            if isinstance(dist, GaussianMixture):  # stretched about its mean by the same factor as its covariance
+            if isinstance(dist, GaussianMixture):  # stretched about its point by the same factor as its covariance
                 dist = dist.scaled((calibrated[..., 0, 0] / cov[..., 0, 0]).sqrt().to(mean.dtype))
+                if dist.point != "mean":  # stretched about the mode (CS-LSTM's point): the mixture's mean moves
+                    mean = dist.mixture_mean
             cov = calibrated
         modes = _modes_xy(dist) if isinstance(dist, GaussianMixture) else None
         sign = np.where(f["direction"][rows] == 2, 1.0, -1.0)[:, None]
