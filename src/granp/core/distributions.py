@@ -182,7 +182,7 @@ class GaussianMixture:
 
 
 def stretched(pred, scale: torch.Tensor):
-    """`pred` (a BivariateGaussian or a GaussianMixture, [B, T, ...]) stretched about its mean by `scale` [T] per
+    """`pred` (a BivariateGaussian or a GaussianMixture, [B, T, ...]) stretched about its point prediction by `scale` [T] per
     future step: a Gaussian's sigmas times scale_t, a mixture as GaussianMixture.scaled (its covariance times
     scale_t^2, its weights kept). The held-out spread scale of a model trained with `spread_holdout`."""
     if isinstance(pred, GaussianMixture):

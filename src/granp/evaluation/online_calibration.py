@@ -158,7 +158,8 @@ class OnlineEvidence:
     step t), indexed by the batches' `index`.
 
     A Gaussian's covariance is scaled by s2; a mixture (GaussianMixture) is stretched by s = sqrt(s2)
-    about its mean (every component's mean and sigma, so its covariance grows by s2 and its weights stay),
+    about its point prediction (every component's mean and sigma, so its covariance grows by s2 and its weights and
+    point stay),
     with the evidence d2 taken under its moment-matched Gaussian."""
 
     KEPT = ("fut", "recording", "vehicle", "lat_label", "lon_label", "index")

@@ -6,11 +6,11 @@ cover about 0.95; on traffic it has not seen they cover less at long horizons
 last f of each recording's training vehicles (in order of appearance, so a period of
 time, as the validation and test splits are) are held out of training: of the samples,
 the context sets and the residual scales alike. After training, the best checkpoint's
-spread is stretched about its mean by one factor per future step, the smallest for which
+spread is stretched about its point prediction by one factor per future step, the smallest for which
 its 95 % region covers 0.95 of the held-out samples, and the factors ship in the
 checkpoint (the model's `spread_scale` buffer, applied by TrajectoryModel.predict).
 
-Stretching a distribution about its mean by s maps its 95 % highest-density region onto
+Stretching a distribution about its point m by s maps its 95 % highest-density region onto
 the stretched one's, so y lies in the stretched region iff m + (y - m) / s lies in the
 original: the coverage of every candidate s is measured from one set of regions (for a
 mixture, one Monte Carlo threshold per sample and step: the draws of the stretched
@@ -60,7 +60,7 @@ class _Regions:
 
     def add(self, pred, y: torch.Tensor) -> None:
         if isinstance(pred, GaussianMixture):
-            self.parts.append((pred, y, pred.mixture_mean, pred.log_density_threshold(COVERAGE)))
+            self.parts.append((pred, y, pred.mean, pred.log_density_threshold(COVERAGE)))  # about its point (scaled)
         elif isinstance(pred, BivariateGaussian):
             self.parts.append((pred, y, pred.mean, None))
         else:
