@@ -110,6 +110,7 @@ nav:
       - "2026-12-22: GRANP's speed with the mixture decoder": experiments/2026-12-22-mixture-decoder-speed.md
       - "2026-12-22: Why own-spread coverage falls to 0.90 at 5 s": experiments/2026-12-22-long-horizon-coverage.md
       - "2026-12-25: Recalibrating GRANP's spread after training": experiments/2026-12-25-recalibrating-the-spread.md
+      - "2026-12-25: Online calibration in congestion": experiments/2026-12-25-online-calibration-in-congestion.md
       - "2026-12-25: GRANP's speed with its packaged config": experiments/2026-12-25-speed-with-the-packaged-config.md
       - "2026-12-25: One dense scene in 5 ms": experiments/2026-12-25-dense-scene-latency.md
   - Reference: reference/api.md
