@@ -49,16 +49,22 @@ def _onnx_vs_torch(ckpt, path, data, n=300) -> tuple[float, list[str]]:
     return max(float(np.abs(g - w.numpy()).max()) for g, w in zip(got, want, strict=True)), names
 
 
+def _record_calls(predictor, what) -> list:
+    """Replace `predictor`'s session by one that also appends what(feed) of every call to the returned list."""
+    calls, run = [], predictor.session.run
+    predictor.session = type(
+        "Recorder", (), {"run": lambda self, out, feed: calls.append(what(feed)) or run(out, feed)}
+    )()
+    return calls
+
+
 def _grouped_vs_torch(ckpt, path, data, n=300) -> tuple[float, list[int]]:
     """OnnxPredictor on the first test batch of `n` targets: the largest |difference| from PyTorch and the
     neighbour slots of each onnxruntime call it made."""
     model = load_checkpoint(ckpt).model
     batch = next(iter(model.make_loader(model.prediction_set(PreparedData(data).split("test")), n, training=False)))
-    predictor, slots = OnnxPredictor(path), []
-    run = predictor.session.run
-    predictor.session = type(
-        "Recorder", (), {"run": lambda self, out, feed: slots.append(feed["nbr_mask"].shape[1]) or run(out, feed)}
-    )()
+    predictor = OnnxPredictor(path)
+    slots = _record_calls(predictor, lambda feed: feed["nbr_mask"].shape[1])
     got = predictor({k: v.numpy() for k, v in batch.items() if torch.is_tensor(v)})
     with torch.no_grad():
         pred = model.predict(batch)
@@ -105,12 +111,9 @@ def test_scene_context_as_inputs(tiny_prepared, tmp_path, capsys):
     assert len(rows) >= 8
     for n, calls in ((8, 2), (7, 1)):
         one = test[rows[:n]]
-        predictor, made = OnnxPredictor(out, threads=2), []
+        predictor = OnnxPredictor(out, threads=2)
         predictor.SIDE_BY_SIDE_MIN = 4
-        run = predictor.session.run
-        predictor.session = type(
-            "Recorder", (), {"run": lambda self, o, f, made=made, run=run: made.append(len(f["hist"])) or run(o, f)}
-        )()
+        made = _record_calls(predictor, lambda feed: len(feed["hist"]))
         got = predictor({k: one[k].numpy() for k in predictor.names})
         with torch.no_grad():
             want = output_values(model.predict(one))

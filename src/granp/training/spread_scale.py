@@ -59,12 +59,10 @@ class _Regions:
         self.parts: list[tuple] = []
 
     def add(self, pred, y: torch.Tensor) -> None:
-        if isinstance(pred, GaussianMixture):
-            self.parts.append((pred, y, pred.mean, pred.log_density_threshold(COVERAGE)))  # about its point (scaled)
-        elif isinstance(pred, BivariateGaussian):
-            self.parts.append((pred, y, pred.mean, None))
-        else:
+        if not isinstance(pred, (GaussianMixture, BivariateGaussian)):
             raise GranpError(f"option 'spread_holdout': a {type(pred).__name__} prediction has no spread to scale")
+        threshold = pred.log_density_threshold(COVERAGE) if isinstance(pred, GaussianMixture) else None
+        self.parts.append((pred, y, pred.mean, threshold))  # stretched about its point, as GaussianMixture.scaled
 
     def coverage(self, scale: torch.Tensor) -> torch.Tensor:
         """[T]: the share of held-out samples inside the region stretched by `scale` [T]."""
