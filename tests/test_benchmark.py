@@ -279,3 +279,24 @@ def test_report_reads_the_benchmark(bench, tiny_run, tmp_path):
     (tmp_path / "old" / "benchmark.json").write_text(json.dumps({"models": []}))
     with pytest.raises(GranpError, match="schema None"):
         write_report(run, benchmark=tmp_path / "old")
+
+
+TABLE1 = ["cv", "granp", "granp-paper", "cslstm", "nlslstm", "slstm", "pip", "sgan"]
+
+
+@pytest.mark.slow
+def test_shipped_table1_checkpoints_evaluate(tiny_prepared, tmp_path):
+    """checkpoints/table1 holds every trained model of Table I for both seeds, and the documented
+    `granp benchmark --ckpt-dir checkpoints/table1` evaluates all of them on other prepared data."""
+    shipped = Path(__file__).parents[1] / "checkpoints" / "table1"
+    for s in (0, 1):
+        assert sorted(p.stem for p in (shipped / f"seed{s}").glob("*.ckpt")) == sorted(TABLE1[1:])
+    out = run_benchmark(
+        tiny_prepared, TABLE1, tmp_path / "t1", seeds=[0, 1], ckpt_dir=str(shipped), log=lambda *_: None
+    )
+    models = read_benchmark(out)["models"]
+    assert [m["model"] for m in models] == TABLE1
+    for m in models:
+        assert len(m["rmse_m"]) == 5 and np.isfinite(m["rmse_m"]).all() and all(0 <= c <= 1 for c in m["coverage95"])
+        if m["model"] != "cv":  # two different checkpoints per model: the seeds' figures differ
+            assert max(m["rmse_m_std"]) > 0, m["model"]
