@@ -109,6 +109,7 @@ nav:
       - "2026-12-22: The shipped checkpoint retrained on every condition": experiments/2026-12-22-shipped-checkpoint-retrained-on-every-condition.md
       - "2026-12-22: GRANP's speed with the mixture decoder": experiments/2026-12-22-mixture-decoder-speed.md
       - "2026-12-22: Why own-spread coverage falls to 0.90 at 5 s": experiments/2026-12-22-long-horizon-coverage.md
+      - "2026-12-25: Table I trained to convergence": experiments/2026-12-25-table-i-trained-to-convergence.md
       - "2026-12-25: Recalibrating GRANP's spread after training": experiments/2026-12-25-recalibrating-the-spread.md
       - "2026-12-25: Online calibration in congestion": experiments/2026-12-25-online-calibration-in-congestion.md
       - "2026-12-25: GRANP's speed with its packaged config": experiments/2026-12-25-speed-with-the-packaged-config.md
